@@ -1,0 +1,372 @@
+"""
+Task registry, ``make_vec_env`` and ``MultiAgentVecEnv``: PettingZoo parallel envs as an SB3 ``VecEnv``.
+
+Pipeline: PettingZoo ``ParallelEnv`` -> SuperSuit ``color_reduction_v0`` / ``resize_v1`` /
+``frame_stack_v1`` / ``dtype_v0`` -> ``pettingzoo_env_to_vec_env_v1`` -> ``concat_vec_envs_v1`` ->
+``MultiAgentVecEnv``. The flat SB3 index is ``copy * n_agents + agent`` (copy-major, agent order =
+``possible_agents``).
+
+``MultiAgentVecEnv`` wraps SuperSuit's gymnasium-level concatenated vector env rather than its
+``base_class="stable_baselines3"`` wrapper, because that wrapper merges truncation into termination
+before we could see it. On top of SuperSuit it fixes what silently corrupts an off-policy learner:
+
+- ``seed`` / ``reset(seed=...)`` work (SuperSuit's SB3 wrapper raises ``AttributeError``);
+- a time-limit end sets ``info["TimeLimit.truncated"] = True`` so targets bootstrap there;
+- each finished copy reports one team-level ``info["episode"]`` (in the info of its first agent);
+- copies in different worker processes get distinct seeds (SuperSuit gives worker ``p`` the seed
+  ``seed + p`` and its ``j``-th copy ``seed + p + j``, so workers overlap); here copy ``c`` always
+  gets ``seed + c``, whatever ``num_cpus`` is;
+- ``done`` is team-level: all agents of a copy end together, so episode counters can count copies.
+"""
+
+import time
+import warnings
+from collections.abc import Callable, Sequence
+from typing import Any, NamedTuple
+
+import gymnasium as gym
+import numpy as np
+import supersuit as ss
+from gymnasium import spaces
+from pettingzoo.utils.env import AECEnv, ParallelEnv
+from stable_baselines3.common.vec_env import VecEnv
+from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvObs, VecEnvStepReturn
+from supersuit.vector import ConcatVecEnv, ProcConcatVec
+
+ParallelEnvFactory = Callable[..., ParallelEnv]
+
+
+class MultiAgentLayout(NamedTuple):
+    """What an algorithm needs to know about a multi-agent env; saved with models to check ``load``."""
+
+    task: str
+    n_agents: int
+    n_copies: int
+    agent_ids: tuple[str, ...]
+    observation_space: spaces.Space
+    action_space: spaces.Space
+
+
+def _pistonball(n_pistons: int) -> ParallelEnvFactory:
+    def factory(continuous: bool = False, **kwargs: Any) -> ParallelEnv:
+        from pettingzoo.butterfly import pistonball_v6
+
+        # The paper's setting: discrete actions by default and 125 cycles.
+        kwargs.setdefault("max_cycles", 125)
+        return pistonball_v6.parallel_env(n_pistons=n_pistons, continuous=continuous, **kwargs)
+
+    return factory
+
+
+def _cooperative_pong(continuous: bool = False, **kwargs: Any) -> ParallelEnv:
+    from pettingzoo.butterfly import cooperative_pong_v6
+
+    _no_continuous("cooperative_pong", continuous)
+    return cooperative_pong_v6.parallel_env(**kwargs)
+
+
+def _pursuit(continuous: bool = False, **kwargs: Any) -> ParallelEnv:
+    from pettingzoo.sisl import pursuit_v5
+
+    _no_continuous("pursuit", continuous)
+    # The paper's setting: 6 pursuers, 20 evaders, an evader is caught by 3 pursuers.
+    for key, value in {"n_pursuers": 6, "n_evaders": 20, "n_catch": 3}.items():
+        kwargs.setdefault(key, value)
+    return pursuit_v5.parallel_env(**kwargs)
+
+
+def _no_continuous(task: str, continuous: bool) -> None:
+    if continuous:
+        raise ValueError(f"Task {task!r} has only discrete actions; continuous=True is supported for pistonball tasks.")
+
+
+TASKS: dict[str, ParallelEnvFactory] = {
+    "cooperative_pong": _cooperative_pong,
+    "pistonball_5": _pistonball(5),
+    "pistonball_6": _pistonball(6),
+    "pistonball": _pistonball(20),
+    "pursuit": _pursuit,
+}
+
+
+def _is_image(space: spaces.Space) -> bool:
+    """RGB/gray pixel frames (not small grids such as pursuit's 7x7x3 view)."""
+    return (
+        isinstance(space, spaces.Box)
+        and space.dtype == np.uint8
+        and len(space.shape) in (2, 3)
+        and min(space.shape[:2]) >= 32
+    )
+
+
+def _check_parallel_env(env: Any, source: str) -> ParallelEnv:
+    if isinstance(env, AECEnv):
+        raise TypeError(
+            f"{source} returned an AEC env ({type(env).__name__}); a PettingZoo ParallelEnv is needed. "
+            "Use the module's `parallel_env()` constructor or wrap it with "
+            "`pettingzoo.utils.conversions.aec_to_parallel`."
+        )
+    if isinstance(env, gym.Env | VecEnv):
+        raise TypeError(
+            f"{source} returned a single-agent {type(env).__name__}; sb3_clwpo needs a multi-agent PettingZoo "
+            "ParallelEnv. For single-agent tasks use stable_baselines3 directly."
+        )
+    if not (hasattr(env, "possible_agents") and hasattr(env, "observation_space") and hasattr(env, "step")):
+        raise TypeError(
+            f"{source} returned {type(env).__name__}, which is not a PettingZoo ParallelEnv "
+            "(it needs `possible_agents`, `observation_space(agent)`, `action_space(agent)`, `reset`, `step`)."
+        )
+    agents = list(env.possible_agents)
+    if len(agents) < 2:
+        raise ValueError(f"{source} has {len(agents)} agent(s); multi-agent algorithms need at least 2.")
+    for kind in ("observation_space", "action_space"):
+        first = getattr(env, kind)(agents[0])
+        for agent in agents[1:]:
+            if getattr(env, kind)(agent) != first:
+                pad = "pad_observations_v0" if kind == "observation_space" else "pad_action_space_v0"
+                raise ValueError(
+                    f"Heterogeneous agents: {kind}({agent!r}) = {getattr(env, kind)(agent)} differs from "
+                    f"{kind}({agents[0]!r}) = {first}. All agents must share spaces; pad them with "
+                    f"`supersuit.{pad}`."
+                )
+    action_space = env.action_space(agents[0])
+    if not isinstance(action_space, spaces.Discrete | spaces.Box):
+        raise TypeError(f"Unsupported action space {action_space}: sb3_clwpo supports Discrete and Box actions.")
+    return env
+
+
+def _max_cycles(env: ParallelEnv) -> int | None:
+    """The PettingZoo time limit: on the raw env (pistonball) or on its inner game object (pong, pursuit)."""
+    raw = env.unwrapped
+    for holder in (raw, getattr(raw, "env", None)):
+        value = getattr(holder, "max_cycles", None)
+        if isinstance(value, int):
+            return value
+    return None
+
+
+def _preprocess(env: ParallelEnv, image_size: int, grayscale: bool, frame_stack: int) -> ParallelEnv:
+    space = env.observation_space(env.possible_agents[0])
+    if _is_image(space):
+        if grayscale and len(space.shape) == 3 and space.shape[-1] == 3:
+            env = ss.color_reduction_v0(env, "full")
+        env = ss.resize_v1(env, image_size, image_size)
+        env = ss.dtype_v0(env, np.uint8)
+    elif isinstance(space, spaces.Box) and space.dtype != np.float32:
+        env = ss.dtype_v0(env, np.float32)
+    if frame_stack > 1:
+        env = ss.frame_stack_v1(env, frame_stack)
+    return env
+
+
+def _channel_first(space: spaces.Box) -> spaces.Box:
+    """(H, W) -> (1, H, W); (H, W, C) -> (C, H, W): the layout torch convolutions expect."""
+    low, high = np.asarray(space.low), np.asarray(space.high)
+    if low.ndim == 2:
+        low, high = low[None], high[None]
+    elif low.ndim == 3:
+        low, high = np.moveaxis(low, -1, 0), np.moveaxis(high, -1, 0)
+    return spaces.Box(low=low, high=high, dtype=space.dtype)  # type: ignore[arg-type]
+
+
+class MultiAgentVecEnv(VecEnv):
+    """
+    A PettingZoo parallel env, ``n_copies`` times, as one SB3 ``VecEnv`` of ``n_copies * n_agents`` envs.
+
+    :param venv: SuperSuit's gymnasium-level vector env (``ConcatVecEnv`` or ``ProcConcatVec``)
+        over ``n_copies`` copies of the per-agent ``MarkovVectorEnv``
+    :param n_agents: Number of agents per copy
+    :param agent_ids: The PettingZoo agent names, in flat-index order
+    :param task: Registry name of the task, or the factory's name (saved with models)
+    :param max_episode_steps: The env's time limit in steps, when it has one (used to validate ``seq_len``)
+    """
+
+    def __init__(
+        self,
+        venv: ConcatVecEnv | ProcConcatVec,
+        n_agents: int,
+        agent_ids: Sequence[str],
+        task: str,
+        max_episode_steps: int | None = None,
+    ) -> None:
+        self.venv = venv
+        self.n_agents = n_agents
+        self.n_copies = venv.num_envs // n_agents
+        self.agent_ids = tuple(agent_ids)
+        self.task = task
+        self.max_episode_steps = max_episode_steps
+        self.render_mode = getattr(venv, "render_mode", None)
+        obs_space = _channel_first(venv.observation_space)
+        super().__init__(venv.num_envs, obs_space, venv.action_space)
+        self._episode_returns = np.zeros((self.n_copies, n_agents), dtype=np.float64)
+        self._episode_lengths = np.zeros(self.n_copies, dtype=np.int64)
+        self._t_start = time.time()
+        self._actions: np.ndarray | None = None
+
+    # --- layout -------------------------------------------------------------------------------
+    def layout(self) -> MultiAgentLayout:
+        return MultiAgentLayout(
+            self.task, self.n_agents, self.n_copies, self.agent_ids, self.observation_space, self.action_space
+        )
+
+    # --- VecEnv API ---------------------------------------------------------------------------
+    def _to_channel_first(self, obs: np.ndarray) -> np.ndarray:
+        if obs.ndim == 3:
+            return obs[:, None]
+        if obs.ndim == 4:
+            return np.ascontiguousarray(np.moveaxis(obs, -1, 1))
+        return obs
+
+    def reset(self, seed: int | None = None) -> VecEnvObs:  # type: ignore[override]
+        """Reset all copies; copy ``c`` gets ``seed + c`` (from ``seed`` here or a prior ``self.seed``)."""
+        if seed is not None:
+            self.seed(seed)
+        base = self._seeds[0]
+        if isinstance(self.venv, ProcConcatVec) and base is not None:
+            obs, infos = self._reset_workers(base)
+        else:
+            obs, infos = self.venv.reset(seed=base)
+        self._reset_seeds()
+        self.reset_infos = list(infos)
+        self._episode_returns[:] = 0.0
+        self._episode_lengths[:] = 0
+        return self._to_channel_first(obs)
+
+    def _reset_workers(self, seed: int) -> tuple[np.ndarray, list[dict[str, Any]]]:
+        # Each worker's ConcatVecEnv seeds its j-th copy with (received seed + j); sending a worker the
+        # index of its first copy makes copy c get seed + c, exactly as with num_cpus=0.
+        venv: Any = self.venv
+        for pipe, start in zip(venv.pipes, venv.idx_starts[:-1], strict=False):
+            pipe.send(("reset", (seed + start // self.n_agents, None)))
+        infos = venv._receive_info()
+        flat_infos: list[dict[str, Any]] = [info for worker in infos for info in worker]
+        return np.copy(venv.observations_buffers), flat_infos
+
+    def step_async(self, actions: np.ndarray) -> None:
+        self._actions = actions
+
+    def step_wait(self) -> VecEnvStepReturn:
+        assert self._actions is not None, "step_async must be called before step_wait"
+        obs, rewards, terms, truncs, infos = self.venv.step(self._actions)
+        infos = [dict(info) for info in infos]
+        rewards = np.asarray(rewards, dtype=np.float32)
+        terms = np.asarray(terms, dtype=bool).reshape(self.n_copies, self.n_agents)
+        truncs = np.asarray(truncs, dtype=bool).reshape(self.n_copies, self.n_agents)
+        self._episode_returns += rewards.reshape(self.n_copies, self.n_agents)
+        self._episode_lengths += 1
+        # SuperSuit resets a copy when every agent is done, so "done" is a team-level event.
+        copy_done = (terms | truncs).all(axis=1)
+        dones = np.repeat(copy_done, self.n_agents)
+        for copy in np.flatnonzero(copy_done):
+            truncated = bool(truncs[copy].any() and not terms[copy].any())
+            first = copy * self.n_agents
+            for idx in range(first, first + self.n_agents):
+                infos[idx]["TimeLimit.truncated"] = truncated
+                if "terminal_observation" in infos[idx]:
+                    infos[idx]["terminal_observation"] = self._to_channel_first(
+                        np.asarray(infos[idx]["terminal_observation"])[None]
+                    )[0]
+            infos[first]["episode"] = {
+                "r": float(self._episode_returns[copy].mean()),
+                "l": int(self._episode_lengths[copy]),
+                "t": round(time.time() - self._t_start, 6),
+            }
+            self._episode_returns[copy] = 0.0
+            self._episode_lengths[copy] = 0
+        return self._to_channel_first(obs), rewards, dones, infos
+
+    def close(self) -> None:
+        self.venv.close()
+
+    def render(self, mode: str | None = None) -> np.ndarray | None:
+        return self.venv.render()
+
+    def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
+        value = getattr(self, attr_name)
+        return [value for _ in self._get_indices(indices)]
+
+    def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
+        setattr(self, attr_name, value)
+
+    def env_method(self, method_name: str, *method_args: Any, indices: VecEnvIndices = None, **method_kwargs: Any) -> list[Any]:
+        result = getattr(self, method_name)(*method_args, **method_kwargs)
+        return [result for _ in self._get_indices(indices)]
+
+    def env_is_wrapped(self, wrapper_class: type[gym.Wrapper], indices: VecEnvIndices = None) -> list[bool]:
+        return [False for _ in self._get_indices(indices)]
+
+
+def make_vec_env(
+    task: str | ParallelEnvFactory,
+    n_envs: int = 1,
+    seed: int | None = None,
+    image_size: int = 64,
+    grayscale: bool = True,
+    frame_stack: int = 1,
+    num_cpus: int = 0,
+    continuous: bool = False,
+    **env_kwargs: Any,
+) -> MultiAgentVecEnv:
+    """
+    Build ``n_envs`` copies of a multi-agent task as one SB3 ``VecEnv`` (see the module docstring).
+
+    :param task: A registry name (``cooperative_pong``, ``pistonball_5``, ``pistonball_6``, ``pistonball``,
+        ``pursuit``) or any callable returning a PettingZoo ``ParallelEnv``
+    :param n_envs: Number of copies of the multi-agent env (SB3 sees ``n_envs * n_agents`` envs)
+    :param seed: If given, the env is seeded with it (copy ``c`` gets ``seed + c``) at the next reset
+    :param image_size: Side of the square images that pixel observations are resized to
+    :param grayscale: Reduce RGB images to one channel
+    :param frame_stack: Number of stacked frames (1: none)
+    :param num_cpus: Worker processes for the copies (0 or 1: all in this process)
+    :param continuous: Continuous actions (pistonball tasks only); passed to user factories that accept it
+    :param env_kwargs: Extra keyword arguments for the PettingZoo env constructor
+    :return: The vectorised env
+    """
+    if n_envs < 1:
+        raise ValueError(f"n_envs must be >= 1, got {n_envs}.")
+    if isinstance(task, str):
+        if task not in TASKS:
+            raise ValueError(f"Unknown task {task!r}. Known tasks: {sorted(TASKS)}; or pass a ParallelEnv factory.")
+        factory, name = TASKS[task], task
+        kwargs = {"continuous": continuous, **env_kwargs}
+    elif callable(task):
+        factory, name = task, getattr(task, "__name__", type(task).__name__)
+        kwargs = {"continuous": continuous, **env_kwargs} if continuous else dict(env_kwargs)
+    else:
+        raise TypeError(f"task must be a registry name or a callable returning a ParallelEnv, got {type(task).__name__}.")
+
+    env = _check_parallel_env(factory(**kwargs), f"Task {name!r}")
+    agent_ids = list(env.possible_agents)
+    max_cycles = _max_cycles(env)
+    env = _preprocess(env, image_size, grayscale, frame_stack)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)
+        markov = ss.pettingzoo_env_to_vec_env_v1(env)
+        venv = ss.concat_vec_envs_v1(markov, n_envs, num_cpus=num_cpus, base_class="gymnasium")
+    vec_env = MultiAgentVecEnv(venv, len(agent_ids), agent_ids, name, max_episode_steps=max_cycles)
+    if seed is not None:
+        vec_env.seed(seed)
+    return vec_env
+
+
+def check_multi_agent_env(env: Any) -> MultiAgentVecEnv:
+    """Return ``env`` if it is a ``MultiAgentVecEnv``; otherwise raise an error that says how to build one."""
+    if isinstance(env, MultiAgentVecEnv):
+        return env
+    if isinstance(env, str):
+        raise TypeError(f"Got the string {env!r}; build the env first: `env = sb3_clwpo.make_vec_env({env!r})`.")
+    if isinstance(env, ParallelEnv | AECEnv):
+        raise TypeError(
+            f"Got a raw PettingZoo {type(env).__name__}; wrap it with `sb3_clwpo.make_vec_env(lambda: env_fn.parallel_env())`."
+        )
+    if isinstance(env, gym.Env):
+        raise TypeError(
+            f"Got a single-agent gymnasium env ({type(env).__name__}); sb3_clwpo algorithms are multi-agent. "
+            "Use a PettingZoo ParallelEnv through `sb3_clwpo.make_vec_env`, or stable_baselines3 for single-agent tasks."
+        )
+    if isinstance(env, VecEnv):
+        raise TypeError(
+            f"Got a {type(env).__name__} without the multi-agent layout (n_agents, n_copies, agent_ids). "
+            "Build the env with `sb3_clwpo.make_vec_env(task)` instead of SuperSuit's or SB3's vec env constructors."
+        )
+    raise TypeError(f"Expected a MultiAgentVecEnv from `sb3_clwpo.make_vec_env`, got {type(env).__name__}.")

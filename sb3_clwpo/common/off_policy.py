@@ -1,0 +1,267 @@
+"""
+``MultiAgentOffPolicyAlgorithm``: the shared base of the package's off-policy multi-agent algorithms.
+
+It is SB3's ``OffPolicyAlgorithm`` over a ``MultiAgentVecEnv`` (``n_copies * n_agents`` flat envs,
+flat index ``copy * n_agents + agent``) with what multi-agent learning needs on top:
+
+- the env layout (task, agents, spaces) is read from the env, saved with the model and checked on
+  ``load`` / ``set_env``;
+- the replay buffer is a ``MultiAgentSequenceReplayBuffer`` (windows of joint steps);
+- episodes are counted per copy (team episodes), not once per agent as SB3 would;
+- per-index recurrent state is carried between steps and reset on episode start, and ``predict``
+  follows sb3-contrib ``RecurrentPPO``'s ``(obs, state, episode_start, deterministic)`` convention;
+- a ``KeyboardInterrupt`` inside ``learn`` closes the callbacks (progress bar) and leaves a model
+  that saves and loads.
+
+``num_timesteps`` keeps SB3's meaning: flat env steps, i.e. agent-steps (one team step of a
+5-agent copy is 5 timesteps), the unit SB3 PPO with SuperSuit parameter sharing also counts.
+"""
+
+from typing import Any, TypeVar
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.buffers import ReplayBuffer
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.noise import ActionNoise
+from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
+from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, RolloutReturn, TrainFreq
+from stable_baselines3.common.utils import should_collect_more_steps
+from stable_baselines3.common.vec_env import VecEnv
+
+from sb3_clwpo.common.buffers import MultiAgentSequenceReplayBuffer
+from sb3_clwpo.common.envs import MultiAgentLayout, MultiAgentVecEnv, check_multi_agent_env
+from sb3_clwpo.common.precision import resolve_mixed_precision
+
+SelfMultiAgentOffPolicyAlgorithm = TypeVar("SelfMultiAgentOffPolicyAlgorithm", bound="MultiAgentOffPolicyAlgorithm")
+
+
+def validate_seq_len(seq_len: int, max_episode_steps: int | None) -> None:
+    """
+    Check that windows of ``seq_len`` rows can come from one episode.
+
+    An episode of ``L`` steps stores ``L + 1`` rows (its terminal observation has its own row).
+    """
+    if not isinstance(seq_len, int | np.integer) or seq_len < 2:
+        raise ValueError(f"seq_len must be an int >= 2 (a window needs at least one transition), got {seq_len!r}.")
+    if max_episode_steps is not None and seq_len > max_episode_steps + 1:
+        raise ValueError(
+            f"seq_len={seq_len} is longer than an episode of this env can provide ({max_episode_steps} steps, "
+            f"{max_episode_steps + 1} rows with the terminal observation). Use seq_len <= {max_episode_steps + 1} "
+            "or a longer time limit (max_cycles)."
+        )
+
+
+class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
+    """
+    Off-policy algorithm over a ``MultiAgentVecEnv`` (see the module docstring).
+
+    Arguments are those of SB3's ``OffPolicyAlgorithm``, plus:
+
+    :param seq_len: Length ``T`` of the windows sampled from the replay buffer
+    :param mixed_precision: bf16 autocast for network passes: ``"auto"`` (on where the device supports
+        it), ``True`` or ``False``
+    """
+
+    env: VecEnv | None
+    replay_buffer: MultiAgentSequenceReplayBuffer  # type: ignore[assignment]
+
+    def __init__(
+        self,
+        policy: Any,
+        env: GymEnv | str | None,
+        learning_rate: Any,
+        *args: Any,
+        seq_len: int = 2,
+        mixed_precision: bool | str = "auto",
+        replay_buffer_class: type[ReplayBuffer] | None = None,
+        replay_buffer_kwargs: dict[str, Any] | None = None,
+        **kwargs: Any,
+    ) -> None:
+        self.env_layout: MultiAgentLayout | None = None
+        if env is not None:
+            vec_env = check_multi_agent_env(env)
+            self.env_layout = vec_env.layout()
+            validate_seq_len(seq_len, vec_env.max_episode_steps)
+            env = vec_env
+        self.seq_len = seq_len
+        self.mixed_precision = mixed_precision
+        replay_buffer_kwargs = dict(replay_buffer_kwargs or {})
+        if self.env_layout is not None:
+            replay_buffer_kwargs.setdefault("n_agents", self.env_layout.n_agents)
+        replay_buffer_kwargs.setdefault("seq_len", seq_len)
+        super().__init__(
+            policy,
+            env,  # type: ignore[arg-type]
+            learning_rate,
+            *args,
+            replay_buffer_class=replay_buffer_class or MultiAgentSequenceReplayBuffer,
+            replay_buffer_kwargs=replay_buffer_kwargs,
+            support_multi_env=True,
+            supported_action_spaces=(spaces.Discrete, spaces.Box),
+            **kwargs,
+        )
+        self._last_state: Any = None
+        self._learn_callback: BaseCallback | None = None
+
+    # --- layout -------------------------------------------------------------------------------
+    @property
+    def n_agents(self) -> int:
+        assert self.env_layout is not None, "The model has no env layout (load it with an env or from a file)."
+        return self.env_layout.n_agents
+
+    def _check_layout(self, env: MultiAgentVecEnv) -> None:
+        """Refuse an env of another task: same spaces are not enough (pistonball_5 and _6 share them)."""
+        saved, new = self.env_layout, env.layout()
+        if saved is None:
+            return
+        for field in ("task", "n_agents", "agent_ids", "observation_space", "action_space"):
+            if getattr(saved, field) != getattr(new, field):
+                raise ValueError(
+                    f"The env does not match the model: {field} is {getattr(new, field)!r}, the model was trained with "
+                    f"{getattr(saved, field)!r} (task {saved.task!r}). Pass an env built with "
+                    f"`make_vec_env({saved.task!r}, ...)` with the same image size, frame stack and action type."
+                )
+
+    def _setup_model(self) -> None:
+        if self.env is not None:
+            vec_env = check_multi_agent_env(self.env)
+            self._check_layout(vec_env)
+            self.env_layout = vec_env.layout()
+        if self.env_layout is None:
+            raise ValueError("A multi-agent algorithm needs an env (or a saved layout) to build its networks.")
+        self.replay_buffer_kwargs["n_agents"] = self.env_layout.n_agents
+        self.use_mixed_precision = resolve_mixed_precision(self.mixed_precision, self.device)
+        self.policy_kwargs = {**self.policy_kwargs, "n_agents": self.env_layout.n_agents}
+        self.policy_kwargs["mixed_precision"] = self.use_mixed_precision
+        super()._setup_model()
+
+    def set_env(self, env: GymEnv, force_reset: bool = True) -> None:
+        vec_env = check_multi_agent_env(env)
+        self._check_layout(vec_env)
+        super().set_env(vec_env, force_reset=force_reset)
+        self.env_layout = vec_env.layout()
+        self._last_state = None
+
+    @classmethod
+    def load(cls, path: Any, env: GymEnv | None = None, *args: Any, **kwargs: Any) -> Any:  # type: ignore[override]
+        if env is not None:
+            check_multi_agent_env(env)
+        try:
+            return super().load(path, env, *args, **kwargs)
+        except FileNotFoundError:
+            raise
+        except (KeyError, ValueError, RuntimeError, OSError, EOFError) as error:
+            message = str(error)
+            if "does not match the model" in message or "Observation spaces do not match" in message:
+                raise ValueError(message) from error
+            if "Action spaces do not match" in message:
+                raise ValueError(message) from error
+            raise ValueError(
+                f"Could not load {cls.__name__} from {path!r}: the file is corrupted or not a {cls.__name__} save "
+                f"({type(error).__name__}: {error}). Save it again with `model.save(path)`."
+            ) from error
+
+    # --- rollouts -----------------------------------------------------------------------------
+    def _setup_learn(
+        self,
+        total_timesteps: int,
+        callback: MaybeCallback = None,
+        reset_num_timesteps: bool = True,
+        tb_log_name: str = "run",
+        progress_bar: bool = False,
+    ) -> tuple[int, BaseCallback]:
+        total_timesteps, learn_callback = super()._setup_learn(
+            total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar
+        )
+        self._learn_callback = learn_callback
+        if reset_num_timesteps or self._last_state is None:
+            self._last_state = None
+            self._last_episode_starts = np.ones((self.n_envs,), dtype=bool)
+        return total_timesteps, learn_callback
+
+    def learn(self: SelfMultiAgentOffPolicyAlgorithm, *args: Any, **kwargs: Any) -> SelfMultiAgentOffPolicyAlgorithm:
+        try:
+            return super().learn(*args, **kwargs)
+        except KeyboardInterrupt:
+            # Close the progress bar and callbacks; the networks and buffer are left intact so the
+            # caller can still `model.save(...)` what was learned so far.
+            if self._learn_callback is not None:
+                self._learn_callback.on_training_end()
+            if self.verbose >= 1:
+                print(f"Training interrupted at {self.num_timesteps} timesteps; the model can still be saved.")
+            raise
+
+    def _sample_action(
+        self, learning_starts: int, action_noise: ActionNoise | None = None, n_envs: int = 1
+    ) -> tuple[np.ndarray, np.ndarray]:
+        if self.num_timesteps < learning_starts:
+            unscaled_action = np.array([self.action_space.sample() for _ in range(n_envs)])
+        else:
+            assert self._last_obs is not None, "self._last_obs was not set"
+            unscaled_action, self._last_state = self.predict(
+                self._last_obs,  # type: ignore[arg-type]
+                state=self._last_state,
+                episode_start=self._last_episode_starts,
+                deterministic=False,
+            )
+        if isinstance(self.action_space, spaces.Box):
+            scaled_action = self.policy.scale_action(unscaled_action)
+            if action_noise is not None:
+                scaled_action = np.clip(scaled_action + action_noise(), -1, 1)
+            return self.policy.unscale_action(scaled_action), scaled_action
+        return unscaled_action, unscaled_action
+
+    def collect_rollouts(
+        self,
+        env: VecEnv,
+        callback: BaseCallback,
+        train_freq: TrainFreq,
+        replay_buffer: ReplayBuffer,
+        action_noise: ActionNoise | None = None,
+        learning_starts: int = 0,
+        log_interval: int | None = None,
+    ) -> RolloutReturn:
+        """SB3's loop with team-level episode counting (once per copy) and recurrent-state resets."""
+        self.policy.set_training_mode(False)
+        n_steps, n_episodes = 0, 0
+        callback.on_rollout_start()
+        while should_collect_more_steps(train_freq, n_steps, n_episodes):
+            actions, buffer_actions = self._sample_action(learning_starts, action_noise, env.num_envs)
+            new_obs, rewards, dones, infos = env.step(actions)
+            self.num_timesteps += env.num_envs
+            n_steps += 1
+            callback.update_locals(locals())
+            if not callback.on_step():
+                return RolloutReturn(n_steps * env.num_envs, n_episodes, continue_training=False)
+            self._update_info_buffer(infos, dones)
+            self._store_transition(replay_buffer, buffer_actions, new_obs, rewards, dones, infos)  # type: ignore[arg-type]
+            self._update_current_progress_remaining(self.num_timesteps, self._total_timesteps)
+            self._on_step()
+            self._last_episode_starts = dones
+            finished = int(dones.reshape(-1, self.n_agents)[:, 0].sum())
+            for _ in range(finished):
+                n_episodes += 1
+                self._episode_num += 1
+                if action_noise is not None:
+                    action_noise.reset()
+                if log_interval is not None and self._episode_num % log_interval == 0:
+                    self.dump_logs()
+        callback.on_rollout_end()
+        return RolloutReturn(n_steps * env.num_envs, n_episodes, continue_training=True)
+
+    # --- helpers for subclasses ---------------------------------------------------------------
+    def _excluded_save_params(self) -> list[str]:
+        return [*super()._excluded_save_params(), "_last_state", "_learn_callback"]
+
+    @staticmethod
+    def _check_finite(losses: dict[str, th.Tensor]) -> None:
+        """Fail loudly on NaN/inf losses instead of silently corrupting every network."""
+        for name, value in losses.items():
+            if not bool(th.isfinite(value).all()):
+                raise FloatingPointError(
+                    f"Loss {name!r} is {value.item()} at this update. Lower the learning rate, check the rewards for "
+                    "NaN/inf, or disable mixed precision (mixed_precision=False) to find the cause."
+                )
+
