@@ -220,7 +220,7 @@ class MultiAgentSequenceReplayBuffer(ReplayBuffer):
         # SB3's VecEnv auto-resets, so next call's ``obs`` of a finished copy is its new episode's first observation
         self.needs_first_row = team_done.copy()
 
-    def sample(
+    def sample(  # type: ignore[override]
         self,
         batch_size: int,
         env: VecNormalize | None = None,

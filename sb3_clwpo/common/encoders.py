@@ -37,14 +37,21 @@ class AgentEncoder(nn.Module):
 
     def _head(self, in_features: int) -> nn.Module:
         # LayerNorm + tanh bounds the features, which keeps the critics' inputs well scaled (as in DrQ).
-        return nn.Sequential(AgentLinear(self.n_agents, in_features, self.features_dim, self.shared), nn.LayerNorm(self.features_dim), nn.Tanh())
+        return nn.Sequential(
+            AgentLinear(self.n_agents, in_features, self.features_dim, self.shared), nn.LayerNorm(self.features_dim), nn.Tanh()
+        )
 
 
 class _AgentConvEncoder(AgentEncoder):
     """Shared logic of the convolutional encoders: agents on the channel axis (grouped) or in the batch (shared)."""
 
     def __init__(
-        self, observation_space: spaces.Box, n_agents: int, features_dim: int, shared: bool, convs: list[tuple[int, int, int, int]]
+        self,
+        observation_space: spaces.Box,
+        n_agents: int,
+        features_dim: int,
+        shared: bool,
+        convs: list[tuple[int, int, int, int]],
     ) -> None:
         super().__init__(observation_space, n_agents, features_dim, shared)
         layers: list[nn.Module] = []
@@ -153,9 +160,7 @@ def make_agent_encoder(
         return AgentMLPEncoder(observation_space, n_agents, features_dim, shared)
     if policy_type == "CnnPolicy":
         if not spatial:
-            raise ValueError(
-                f"CnnPolicy needs (C, H, W) observations, got shape {observation_space.shape}. Use \"MlpPolicy\"."
-            )
+            raise ValueError(f'CnnPolicy needs (C, H, W) observations, got shape {observation_space.shape}. Use "MlpPolicy".')
         if is_pixel_space(observation_space):
             return AgentImageCNN(observation_space, n_agents, features_dim, shared)
         return AgentGridCNN(observation_space, n_agents, features_dim, shared)

@@ -32,6 +32,7 @@ from pettingzoo.utils.env import AECEnv, ParallelEnv
 from stable_baselines3.common.vec_env import VecEnv
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvObs, VecEnvStepReturn
 from supersuit.vector import ConcatVecEnv, ProcConcatVec
+from supersuit.vector.multiproc_vec import decompress_info
 
 ParallelEnvFactory = Callable[..., ParallelEnv]
 
@@ -92,10 +93,7 @@ TASKS: dict[str, ParallelEnvFactory] = {
 def _is_image(space: spaces.Space) -> bool:
     """RGB/gray pixel frames (not small grids such as pursuit's 7x7x3 view)."""
     return (
-        isinstance(space, spaces.Box)
-        and space.dtype == np.uint8
-        and len(space.shape) in (2, 3)
-        and min(space.shape[:2]) >= 32
+        isinstance(space, spaces.Box) and space.dtype == np.uint8 and len(space.shape) in (2, 3) and min(space.shape[:2]) >= 32
     )
 
 
@@ -222,7 +220,7 @@ class MultiAgentVecEnv(VecEnv):
         if seed is not None:
             self.seed(seed)
         base = self._seeds[0]
-        if isinstance(self.venv, ProcConcatVec) and base is not None:
+        if isinstance(self.venv, ProcConcatVec):
             obs, infos = self._reset_workers(base)
         else:
             obs, infos = self.venv.reset(seed=base)
@@ -232,15 +230,16 @@ class MultiAgentVecEnv(VecEnv):
         self._episode_lengths[:] = 0
         return self._to_channel_first(obs)
 
-    def _reset_workers(self, seed: int) -> tuple[np.ndarray, list[dict[str, Any]]]:
+    def _reset_workers(self, seed: int | None) -> tuple[np.ndarray, list[dict[str, Any]]]:
         # Each worker's ConcatVecEnv seeds its j-th copy with (received seed + j); sending a worker the
         # index of its first copy makes copy c get seed + c, exactly as with num_cpus=0.
         venv: Any = self.venv
         for pipe, start in zip(venv.pipes, venv.idx_starts[:-1], strict=False):
-            pipe.send(("reset", (seed + start // self.n_agents, None)))
-        infos = venv._receive_info()
-        flat_infos: list[dict[str, Any]] = [info for worker in infos for info in worker]
-        return np.copy(venv.observations_buffers), flat_infos
+            pipe.send(("reset", (None if seed is None else seed + start // self.n_agents, None)))
+        # Workers send only their non-empty infos as (local index, info) pairs (also from SuperSuit's own
+        # reset); expand them to one dict per flat env, as SB3's ``reset_infos`` expects.
+        infos = decompress_info(venv.num_envs, venv.idx_starts, venv._receive_info())
+        return np.copy(venv.observations_buffers), [dict(info) for info in infos]
 
     def step_async(self, actions: np.ndarray) -> None:
         self._actions = actions
@@ -288,7 +287,9 @@ class MultiAgentVecEnv(VecEnv):
     def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
         setattr(self, attr_name, value)
 
-    def env_method(self, method_name: str, *method_args: Any, indices: VecEnvIndices = None, **method_kwargs: Any) -> list[Any]:
+    def env_method(
+        self, method_name: str, *method_args: Any, indices: VecEnvIndices = None, **method_kwargs: Any
+    ) -> list[Any]:
         result = getattr(self, method_name)(*method_args, **method_kwargs)
         return [result for _ in self._get_indices(indices)]
 

@@ -72,7 +72,7 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
         policy: Any,
         env: GymEnv | str | None,
         learning_rate: Any,
-        *args: Any,
+        *,
         seq_len: int = 2,
         mixed_precision: bool | str = "auto",
         replay_buffer_class: type[ReplayBuffer] | None = None,
@@ -95,7 +95,6 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
             policy,
             env,  # type: ignore[arg-type]
             learning_rate,
-            *args,
             replay_buffer_class=replay_buffer_class or MultiAgentSequenceReplayBuffer,
             replay_buffer_kwargs=replay_buffer_kwargs,
             support_multi_env=True,
@@ -264,4 +263,3 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
                     f"Loss {name!r} is {value.item()} at this update. Lower the learning rate, check the rewards for "
                     "NaN/inf, or disable mixed precision (mixed_precision=False) to find the cause."
                 )
-

@@ -21,6 +21,28 @@ SelfMASAC = TypeVar("SelfMASAC", bound="MASAC")
 DISCRETE_TARGET_ENTROPY_SCALE = 0.89
 
 
+def soft_state_value(
+    q_values: th.Tensor, ent_coef: th.Tensor, log_prob: th.Tensor, probs: th.Tensor | None = None
+) -> th.Tensor:
+    """
+    The soft value inside Eq. 4: ``E_a [min_m Q^m(o, a) - alpha_i log pi_i(a | o^i)]``.
+
+    :param q_values: ``(B, n, A)`` min-over-critics Q of every own action (discrete) or ``(B, n)`` of the sampled one
+    :param ent_coef: ``(n,)`` temperatures alpha_i
+    :param log_prob: ``(B, n, A)`` log-probabilities of every action (discrete) or ``(B, n)`` of the sampled one
+    :param probs: ``(B, n, A)`` probabilities (discrete: the expectation is an exact sum), None for continuous
+    :return: ``(B, n)``
+    """
+    if probs is None:
+        return q_values - ent_coef * log_prob
+    return (probs * (q_values - ent_coef[:, None] * log_prob)).sum(-1)
+
+
+def soft_td_target(rewards: th.Tensor, terminated: th.Tensor, gamma: float, next_value: th.Tensor) -> th.Tensor:
+    """Eq. 4: ``y_i = r^i + gamma (1 - terminated) V_i(o')``; time-limit ends bootstrap. Shapes ``(B, n)``, ``(B,)``."""
+    return rewards + (1.0 - terminated).unsqueeze(-1) * gamma * next_value
+
+
 class MASAC(MultiAgentOffPolicyAlgorithm):
     """
     Multi-Agent Soft Actor-Critic (MASAC) with centralised twin critics and decentralised actors.
@@ -95,14 +117,14 @@ class MASAC(MultiAgentOffPolicyAlgorithm):
             policy,
             env,
             learning_rate,
-            buffer_size,
-            learning_starts,
-            batch_size,
-            tau,
-            gamma,
-            train_freq,
-            gradient_steps,
-            action_noise,
+            buffer_size=buffer_size,
+            learning_starts=learning_starts,
+            batch_size=batch_size,
+            tau=tau,
+            gamma=gamma,
+            train_freq=train_freq,
+            gradient_steps=gradient_steps,
+            action_noise=action_noise,
             seq_len=2,
             mixed_precision=mixed_precision,
             replay_buffer_class=replay_buffer_class,
@@ -175,7 +197,6 @@ class MASAC(MultiAgentOffPolicyAlgorithm):
         features = policy.encode(data.observations)
         obs_features, next_features = features[:, 0], features[:, 1].detach()
         actions, rewards = data.actions[:, 1], data.rewards[:, 1]
-        not_terminal = (1.0 - data.terminated[:, 1]).unsqueeze(-1)
         # A window that crosses a reset (row 1 starts an episode) is not a transition.
         valid = (1.0 - data.is_first[:, 1]).unsqueeze(-1).expand_as(rewards)
         n_valid = valid.sum().clamp(min=1.0)
@@ -187,12 +208,13 @@ class MASAC(MultiAgentOffPolicyAlgorithm):
             if discrete:
                 # Teammates act from their current policies; agent i's own next action is summed over exactly.
                 next_q = th.min(th.stack(policy.q_values(next_features, next_sample.encoded, target=True)), dim=0).values
-                assert next_sample.probs is not None and next_sample.log_probs is not None
-                next_v = (next_sample.probs * (next_q - ent_coef[:, None] * next_sample.log_probs)).sum(-1)
+                assert next_sample.log_probs is not None
+                next_v = soft_state_value(next_q, ent_coef, next_sample.log_probs, next_sample.probs)
             else:
                 q_list = policy.q_values(next_features, next_sample.action, own_actions=next_sample.action, target=True)
-                next_v = th.min(th.stack(q_list), dim=0).values.squeeze(-1) - ent_coef * next_sample.log_prob
-            target_q = rewards + not_terminal * self.gamma * next_v  # Eq. 4
+                next_q = th.min(th.stack(q_list), dim=0).values.squeeze(-1)
+                next_v = soft_state_value(next_q, ent_coef, next_sample.log_prob)
+            target_q = soft_td_target(rewards, data.terminated[:, 1], self.gamma, next_v)
 
         own = None if discrete else action_enc
         current_q = policy.q_values(obs_features, action_enc, own_actions=own)
@@ -202,30 +224,33 @@ class MASAC(MultiAgentOffPolicyAlgorithm):
             current_q = [q.squeeze(-1) for q in current_q]
         critic_loss = sum(0.5 * (((q - target_q) ** 2) * valid).sum() / n_valid for q in current_q)  # Eq. 3
         assert isinstance(critic_loss, th.Tensor)
+        self._check_finite({"critic_loss": critic_loss})
+        policy.critic_optimizer.zero_grad()
+        critic_loss.backward()
+        policy.critic_optimizer.step()
 
-        # Actors (Eq. 2) on detached features: teammates' actions are the buffer actions.
+        # Actors (Eq. 2) on detached features, against the just-updated critics (as SB3's SAC);
+        # teammates' actions are the buffer actions.
         sample = policy.act(obs_features.detach())
         if discrete:
             with th.no_grad():
                 q_pi = th.min(th.stack(policy.q_values(obs_features.detach(), action_enc)), dim=0).values
             assert sample.probs is not None and sample.log_probs is not None
-            actor_terms = (sample.probs * (ent_coef[:, None] * sample.log_probs - q_pi)).sum(-1)
+            # Eq. 2 as the exact expectation over agent i's actions: minimise E_pi[alpha log pi - Q].
+            actor_terms = -soft_state_value(q_pi, ent_coef, sample.log_probs, sample.probs)
             entropy = -(sample.probs * sample.log_probs).sum(-1)
         else:
             q_list = policy.q_values(obs_features.detach(), action_enc, own_actions=sample.action)
-            actor_terms = ent_coef * sample.log_prob - th.min(th.stack(q_list), dim=0).values.squeeze(-1)
+            actor_terms = -soft_state_value(th.min(th.stack(q_list), dim=0).values.squeeze(-1), ent_coef, sample.log_prob)
             entropy = -sample.log_prob
         actor_loss = actor_terms.mean()
-        # Temperatures (Eq. 5): raise alpha_i when agent i's entropy is below the target.
-        ent_coef_loss = (self.log_ent_coef * (entropy.detach() - self.target_entropy_value)).mean()
-        self._check_finite({"critic_loss": critic_loss, "actor_loss": actor_loss, "ent_coef_loss": ent_coef_loss})
-
-        policy.critic_optimizer.zero_grad()
-        critic_loss.backward()
-        policy.critic_optimizer.step()
+        self._check_finite({"actor_loss": actor_loss})
         policy.actor_optimizer.zero_grad()
         actor_loss.backward()
         policy.actor_optimizer.step()
+
+        # Temperatures (Eq. 5): raise alpha_i when agent i's entropy is below the target.
+        ent_coef_loss = (self.log_ent_coef * (entropy.detach() - self.target_entropy_value)).mean()
         if self.ent_coef_optimizer is not None:
             self.ent_coef_optimizer.zero_grad()
             ent_coef_loss.backward()
@@ -236,7 +261,7 @@ class MASAC(MultiAgentOffPolicyAlgorithm):
             "actor_loss": actor_loss.item(),
             "ent_coef_loss": ent_coef_loss.item(),
             "ent_coef": float(ent_coef.mean()),
-            "entropy": float(entropy.mean()),
+            "entropy": float(entropy.detach().mean()),
             "q_value": float(current_q[0].detach().mean()),
         }
         for idx, agent in enumerate(self.env_layout.agent_ids if self.env_layout else []):

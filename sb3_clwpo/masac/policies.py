@@ -40,8 +40,17 @@ class JointCritic(nn.Module):
     :param shared: Share the critic weights between agents
     """
 
+    eye: th.Tensor
+
     def __init__(
-        self, n_agents: int, features_dim: int, action_dim: int, n_q: int, net_arch: list[int], n_critics: int = 2, shared: bool = False
+        self,
+        n_agents: int,
+        features_dim: int,
+        action_dim: int,
+        n_q: int,
+        net_arch: list[int],
+        n_critics: int = 2,
+        shared: bool = False,
     ) -> None:
         super().__init__()
         self.n_agents, self.action_dim = n_agents, action_dim
@@ -122,16 +131,21 @@ class MASACPolicy(BasePolicy):
     def _build(self, lr_schedule: Schedule) -> None:
         n, shared = self.n_agents, self.share_agent_params
         self.encoder = make_agent_encoder(self.encoder_type, self.observation_space, n, self.features_dim, shared)
+        if self.mixed_precision:
+            # bf16 convolutions are fastest with channels_last weights on CPU (benchmarks/throughput.py).
+            self.encoder.to(memory_format=th.channels_last)  # type: ignore[call-overload]
         self.actor = AgentMLP(n, self.features_dim, self.net_arch, self.head.n_outputs, shared=shared)
         n_q = self.head.n_actions if isinstance(self.head, CategoricalHead) else 1
         self.critic = JointCritic(n, self.features_dim, self.head.action_dim, n_q, self.net_arch, self.n_critics, shared)
-        self.critic_target = JointCritic(n, self.features_dim, self.head.action_dim, n_q, self.net_arch, self.n_critics, shared)
+        self.critic_target = JointCritic(
+            n, self.features_dim, self.head.action_dim, n_q, self.net_arch, self.n_critics, shared
+        )
         self.critic_target.load_state_dict(self.critic.state_dict())
         self.critic_target.requires_grad_(False)
-        self.actor_optimizer = self.optimizer_class(self.actor.parameters(), lr=lr_schedule(1), **self.optimizer_kwargs)
+        self.actor_optimizer = self.optimizer_class(self.actor.parameters(), lr=lr_schedule(1), **self.optimizer_kwargs)  # type: ignore[call-arg]
         # The encoder learns from the critic loss only (the actor sees detached features), as in SAC-AE / DrQ.
         critic_params = [*self.encoder.parameters(), *self.critic.parameters()]
-        self.critic_optimizer = self.optimizer_class(critic_params, lr=lr_schedule(1), **self.optimizer_kwargs)
+        self.critic_optimizer = self.optimizer_class(critic_params, lr=lr_schedule(1), **self.optimizer_kwargs)  # type: ignore[call-arg]
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()
@@ -160,7 +174,9 @@ class MASACPolicy(BasePolicy):
             params = self.actor(features)
         return self.head.sample(params, deterministic)
 
-    def q_values(self, features: th.Tensor, actions: th.Tensor, own_actions: th.Tensor | None = None, target: bool = False) -> list[th.Tensor]:
+    def q_values(
+        self, features: th.Tensor, actions: th.Tensor, own_actions: th.Tensor | None = None, target: bool = False
+    ) -> list[th.Tensor]:
         critic = self.critic_target if target else self.critic
         with self.autocast():
             return [q.float() for q in critic(features, actions, own_actions)]

@@ -1,0 +1,210 @@
+"""MASAC: learning runs, equations (Eq. 2-5), gradient routing, SB3 behaviour and bad input."""
+
+import os
+
+import numpy as np
+import pandas as pd
+import pytest
+import torch as th
+from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback
+from stable_baselines3.common.logger import configure
+
+from sb3_clwpo import MASAC, TeamEvalCallback
+from sb3_clwpo.common.callbacks import StopTrainingOnTeamEpisodes, TeamEpisodeLogger
+from sb3_clwpo.masac.masac import soft_state_value, soft_td_target
+from tests.conftest import TINY_MASAC, tiny_env
+
+
+def test_soft_state_value_discrete_and_continuous_by_hand() -> None:
+    q = th.tensor([[[1.0, 2.0], [0.5, -1.0]]])  # (B=1, n=2, A=2)
+    probs = th.tensor([[[0.25, 0.75], [0.5, 0.5]]])
+    alpha = th.tensor([0.1, 1.0])
+    v = soft_state_value(q, alpha, probs.log(), probs)
+    expected = [
+        0.25 * (1.0 - 0.1 * np.log(0.25)) + 0.75 * (2.0 - 0.1 * np.log(0.75)),
+        0.5 * (0.5 - np.log(0.5)) + 0.5 * (-1.0 - np.log(0.5)),
+    ]
+    th.testing.assert_close(v, th.tensor([expected], dtype=th.float32))
+    v_cont = soft_state_value(th.tensor([[1.0, 2.0]]), alpha, th.tensor([[-1.0, 0.5]]))
+    th.testing.assert_close(v_cont, th.tensor([[1.1, 1.5]]))
+
+
+def test_soft_td_target_bootstraps_unless_terminated() -> None:
+    rewards = th.tensor([[1.0, 2.0], [1.0, 2.0]])
+    next_v = th.tensor([[10.0, 20.0], [10.0, 20.0]])
+    y = soft_td_target(rewards, th.tensor([0.0, 1.0]), 0.9, next_v)
+    th.testing.assert_close(y, th.tensor([[10.0, 20.0], [1.0, 2.0]]))
+
+
+def test_critic_input_layout() -> None:
+    model = MASAC("CnnPolicy", tiny_env(n_envs=1), **TINY_MASAC)
+    critic = model.policy.critic
+    features = th.arange(5 * 16, dtype=th.float32).reshape(1, 5, 16)
+    actions = th.nn.functional.one_hot(th.tensor([[0, 1, 2, 0, 1]]), 3).float()
+    x = critic.critic_input(features, actions, None)
+    assert x.shape == (1, 5, 5 * 16 + 5 * 3 + 5)
+    for agent in range(5):
+        th.testing.assert_close(x[0, agent, :80], features.reshape(-1))
+        acts = x[0, agent, 80:95].reshape(5, 3)
+        assert float(acts[agent].abs().sum()) == 0.0  # own slot empty for discrete critics
+        others = [j for j in range(5) if j != agent]
+        th.testing.assert_close(acts[others], actions[0, others])
+        th.testing.assert_close(x[0, agent, 95:], th.eye(5)[agent])
+    own = actions.flip(1)
+    x_own = critic.critic_input(features, actions, own)
+    th.testing.assert_close(x_own[0, 2, 80:95].reshape(5, 3)[2], own[0, 2])
+
+
+@pytest.mark.parametrize("continuous", [False, True])
+def test_learn_discrete_and_continuous(continuous: bool) -> None:
+    env = tiny_env(continuous=continuous)
+    model = MASAC("CnnPolicy", env, seed=0, **TINY_MASAC)
+    model.learn(200)
+    assert model._n_updates > 0
+    actions, state = model.predict(env.reset(), deterministic=True)
+    assert state is None
+    assert actions.shape == ((env.num_envs,) if not continuous else (env.num_envs, 1))
+    if continuous:
+        assert np.all(np.abs(actions) <= 1.0)
+
+
+def test_pursuit_grid_with_cnn_and_mlp_policies() -> None:
+    env = tiny_env("pursuit", n_envs=1, max_cycles=20)
+    for policy in ("CnnPolicy", "MlpPolicy"):
+        model = MASAC(policy, env, **TINY_MASAC)
+        model.learn(130)
+        assert model.policy.encoder.__class__.__name__ == ("AgentGridCNN" if policy == "CnnPolicy" else "AgentMLPEncoder")
+
+
+class _CountDones(BaseCallback):
+    def __init__(self) -> None:
+        super().__init__()
+        self.agent_dones = 0
+        self.lengths: list[int] = []
+
+    def _on_step(self) -> bool:
+        self.agent_dones += int(self.locals["dones"].sum())
+        self.lengths += [info["episode"]["l"] for info in self.locals["infos"] if "episode" in info]
+        return True
+
+
+def test_episodes_are_counted_per_team(env) -> None:
+    model = MASAC("CnnPolicy", env, **TINY_MASAC)
+    counter = _CountDones()
+    model.learn(2 * 5 * 15 * 3, callback=counter)  # at least 3 episodes of both copies with max_cycles=15
+    team_episodes = counter.agent_dones // 5
+    assert team_episodes >= 6
+    assert model._episode_num == team_episodes  # SB3 alone would count agent_dones (5x more)
+    assert [info["l"] for info in model.ep_info_buffer] == counter.lengths
+    assert len(counter.lengths) == team_episodes
+
+
+def test_gradients_route_as_in_the_paper(env) -> None:
+    """Actor loss never touches encoder or critics; critic loss never touches actors."""
+    model = MASAC("CnnPolicy", env, **TINY_MASAC)
+    model.learn(100)
+    policy = model.policy
+
+    def snapshot(module: th.nn.Module) -> list[th.Tensor]:
+        return [p.detach().clone() for p in module.parameters()]
+
+    def changed(before: list[th.Tensor], module: th.nn.Module) -> bool:
+        return any(not th.equal(a, b) for a, b in zip(before, module.parameters(), strict=True))
+
+    enc, actor, critic = snapshot(policy.encoder), snapshot(policy.actor), snapshot(policy.critic)
+    policy.critic_optimizer.step = lambda *args, **kwargs: None  # type: ignore[method-assign]
+    model.train(gradient_steps=2, batch_size=8)
+    assert changed(actor, policy.actor)
+    assert not changed(enc, policy.encoder) and not changed(critic, policy.critic)
+    del policy.critic_optimizer.step
+    policy.actor_optimizer.step = lambda *args, **kwargs: None  # type: ignore[method-assign]
+    actor = snapshot(policy.actor)
+    model.train(gradient_steps=2, batch_size=8)
+    assert not changed(actor, policy.actor)
+    assert changed(enc, policy.encoder) and changed(critic, policy.critic)
+
+
+def test_temperature_per_agent_moves_towards_target_entropy(env) -> None:
+    model = MASAC("CnnPolicy", env, ent_coef="auto_0.5", target_entropy=10.0, **TINY_MASAC)
+    assert model.log_ent_coef.shape == (5,)
+    model.learn(150)
+    # The target entropy exceeds log(3), so every agent's temperature must rise.
+    assert bool((model.log_ent_coef.exp() > 0.5).all())
+    fixed = MASAC("CnnPolicy", env, ent_coef=0.2, **TINY_MASAC)
+    fixed.learn(100)
+    th.testing.assert_close(fixed.log_ent_coef.exp(), th.full((5,), 0.2))
+
+
+def test_same_seed_same_parameters() -> None:
+    params = []
+    for _ in range(2):
+        model = MASAC("CnnPolicy", tiny_env(seed=3), seed=3, **TINY_MASAC)
+        model.learn(150)
+        params.append(th.cat([p.detach().flatten() for p in model.policy.parameters()]))
+    assert th.equal(params[0], params[1])
+    other = MASAC("CnnPolicy", tiny_env(seed=4), seed=4, **TINY_MASAC)
+    other.learn(150)
+    assert not th.equal(params[0], th.cat([p.detach().flatten() for p in other.policy.parameters()]))
+
+
+def test_logger_records_losses(env, tmp_path) -> None:
+    model = MASAC("CnnPolicy", env, **TINY_MASAC)
+    model.set_logger(configure(str(tmp_path), ["csv"]))
+    model.learn(2 * 5 * 15 * 2, log_interval=1)
+    progress = pd.read_csv(tmp_path / "progress.csv")
+    for column in ("train/critic_loss", "train/actor_loss", "train/ent_coef", "rollout/ep_len_mean", "rollout/ep_rew_mean"):
+        assert column in progress.columns
+    # Team episodes last at most max_cycles=15 steps (per-agent counting would not change this, the
+    # episode count test covers that); a real mean is logged.
+    lengths = progress["rollout/ep_len_mean"].dropna()
+    assert len(lengths) > 0 and lengths.between(1, 15).all()
+
+
+def test_callbacks_progress_bar_checkpoint_eval_and_episode_log(env, tmp_path) -> None:
+    eval_env = tiny_env(n_envs=1, seed=9)
+    callbacks = [
+        CheckpointCallback(save_freq=20, save_path=str(tmp_path / "ckpt"), name_prefix="masac"),
+        TeamEvalCallback(
+            eval_env, n_eval_episodes=2, eval_freq=20, log_path=str(tmp_path), best_model_save_path=str(tmp_path)
+        ),
+        TeamEpisodeLogger(str(tmp_path / "episodes.csv")),
+        StopTrainingOnTeamEpisodes(4),
+    ]
+    model = MASAC("CnnPolicy", env, **TINY_MASAC)
+    model.learn(10_000, callback=callbacks, progress_bar=True)
+    assert callbacks[-1].n_episodes == 4  # stopped by team episodes, not at 10_000 steps
+    assert len(os.listdir(tmp_path / "ckpt")) >= 1
+    evaluations = np.load(tmp_path / "evaluations.npz")
+    assert evaluations["results"].shape == (len(evaluations["timesteps"]), 2)
+    assert np.all((evaluations["ep_lengths"] >= 1) & (evaluations["ep_lengths"] <= 15))
+    assert (tmp_path / "best_model.zip").exists()
+    log = pd.read_csv(tmp_path / "episodes.csv")
+    assert list(log.columns) == ["episode", "steps", "team_return", "env_steps", "wall_seconds"]
+    assert log["episode"].tolist() == [1, 2, 3, 4] and log["steps"].between(1, 15).all()
+
+
+def test_nan_loss_raises_clear_error(env) -> None:
+    model = MASAC("CnnPolicy", env, **TINY_MASAC)
+    model.learn(100)
+    model.replay_buffer.rewards[:] = np.nan
+    with pytest.raises(FloatingPointError, match="critic_loss"):
+        model.train(gradient_steps=1, batch_size=8)
+
+
+class _Interrupt(BaseCallback):
+    def _on_step(self) -> bool:
+        if self.n_calls == 60:
+            raise KeyboardInterrupt
+        return True
+
+
+def test_keyboard_interrupt_leaves_a_savable_model(env, tmp_path) -> None:
+    model = MASAC("CnnPolicy", env, **TINY_MASAC)
+    with pytest.raises(KeyboardInterrupt):
+        model.learn(10_000, callback=_Interrupt(), progress_bar=True)
+    assert model.num_timesteps == 60 * env.num_envs
+    model.save(tmp_path / "interrupted")
+    loaded = MASAC.load(tmp_path / "interrupted", env=env)
+    obs = env.reset()
+    np.testing.assert_array_equal(model.predict(obs, deterministic=True)[0], loaded.predict(obs, deterministic=True)[0])
+    loaded.learn(50, reset_num_timesteps=False)

@@ -1,0 +1,121 @@
+"""Save/load, parameters, replay buffers and env checks, parametrised over the package's algorithms."""
+
+import numpy as np
+import pytest
+import torch as th
+from stable_baselines3.common.vec_env import DummyVecEnv
+
+from sb3_clwpo import MASAC, make_vec_env
+from sb3_clwpo.common.buffers import MultiAgentSequenceReplayBuffer
+from sb3_clwpo.common.off_policy import validate_seq_len
+from tests.conftest import TINY_MASAC, VectorTeamEnv, tiny_env
+
+MODELS = [(MASAC, TINY_MASAC)]
+
+
+@pytest.mark.parametrize(("model_class", "kwargs"), MODELS)
+@pytest.mark.parametrize("continuous", [False, True])
+def test_save_load_same_actions_and_state(model_class, kwargs, continuous, tmp_path) -> None:
+    env = tiny_env(continuous=continuous)
+    model = model_class("CnnPolicy", env, seed=1, **kwargs)
+    model.learn(150)
+    obs = env.reset()
+    actions = model.predict(obs, deterministic=True)[0]
+    model.save(tmp_path / "model")
+    loaded = model_class.load(tmp_path / "model", env=env)
+    np.testing.assert_array_equal(actions, loaded.predict(obs, deterministic=True)[0])
+    for key, value in model.policy.state_dict().items():
+        th.testing.assert_close(value, loaded.policy.state_dict()[key])
+    th.testing.assert_close(model.log_ent_coef, loaded.log_ent_coef)
+    for name in ("actor_optimizer", "critic_optimizer"):
+        saved, restored = getattr(model.policy, name).state_dict(), getattr(loaded.policy, name).state_dict()
+        assert saved["state"].keys() == restored["state"].keys() and len(saved["state"]) > 0
+        th.testing.assert_close(saved["state"][0]["exp_avg"], restored["state"][0]["exp_avg"])
+    assert loaded.env_layout == model.env_layout
+    # Loading without an env still predicts, and the layout comes from the file.
+    no_env = model_class.load(tmp_path / "model")
+    np.testing.assert_array_equal(actions, no_env.predict(obs, deterministic=True)[0])
+    # A loaded model keeps training.
+    loaded.learn(50, reset_num_timesteps=False)
+
+
+@pytest.mark.parametrize(("model_class", "kwargs"), MODELS)
+def test_get_set_parameters_and_set_env(model_class, kwargs) -> None:
+    env = tiny_env()
+    model = model_class("CnnPolicy", env, seed=1, **kwargs)
+    other = model_class("CnnPolicy", env, seed=2, **kwargs)
+    obs = env.reset()
+    other.set_parameters(model.get_parameters())
+    np.testing.assert_array_equal(model.predict(obs, deterministic=True)[0], other.predict(obs, deterministic=True)[0])
+    model.set_env(tiny_env(seed=5))  # a fresh env of the same task and layout
+    model.learn(60)
+    with pytest.raises(ValueError, match="does not match the model"):
+        model.set_env(tiny_env("pistonball_6"))
+
+
+@pytest.mark.parametrize(("model_class", "kwargs"), MODELS)
+def test_replay_buffer_save_load_and_resume(model_class, kwargs, tmp_path) -> None:
+    env = tiny_env()
+    model = model_class("CnnPolicy", env, seed=1, **kwargs)
+    model.learn(120)
+    model.save(tmp_path / "model")
+    model.save_replay_buffer(tmp_path / "buffer")
+    loaded = model_class.load(tmp_path / "model", env=env)
+    loaded.load_replay_buffer(tmp_path / "buffer")
+    assert isinstance(loaded.replay_buffer, MultiAgentSequenceReplayBuffer)
+    assert loaded.replay_buffer.size() == model.replay_buffer.size()
+    np.testing.assert_array_equal(loaded.replay_buffer.observations, model.replay_buffer.observations)
+    steps = loaded.num_timesteps
+    loaded.learn(60, reset_num_timesteps=False)
+    assert loaded.num_timesteps == steps + 60
+
+
+@pytest.mark.parametrize(("model_class", "kwargs"), MODELS)
+def test_load_errors(model_class, kwargs, tmp_path) -> None:
+    env = tiny_env()
+    model = model_class("CnnPolicy", env, **kwargs)
+    model.save(tmp_path / "model")
+    with pytest.raises(FileNotFoundError):
+        model_class.load(tmp_path / "missing")
+    corrupted = tmp_path / "corrupted.zip"
+    corrupted.write_bytes(b"not a zip file at all")
+    with pytest.raises(ValueError, match="corrupted"):
+        model_class.load(corrupted)
+    truncated = tmp_path / "truncated.zip"
+    truncated.write_bytes((tmp_path / "model.zip").read_bytes()[:200])
+    with pytest.raises(ValueError, match="corrupted"):
+        model_class.load(truncated)
+    # Same per-agent spaces, another task: pistonball_6 has 6 agents.
+    with pytest.raises(ValueError, match="task is 'pistonball_6'"):
+        model_class.load(tmp_path / "model", env=tiny_env("pistonball_6"))
+    # Cooperative pong with the same image size has the very same spaces and 2 agents.
+    with pytest.raises(ValueError, match="does not match the model"):
+        model_class.load(tmp_path / "model", env=tiny_env("cooperative_pong", n_envs=1))
+    with pytest.raises(ValueError, match="Observation spaces do not match"):
+        model_class.load(tmp_path / "model", env=tiny_env(image_size=40))
+
+
+@pytest.mark.parametrize(("model_class", "kwargs"), MODELS)
+def test_bad_envs_and_policies(model_class, kwargs) -> None:
+    import gymnasium as gym
+
+    with pytest.raises(TypeError, match="single-agent"):
+        model_class("CnnPolicy", gym.make("CartPole-v1"), **kwargs)
+    with pytest.raises(TypeError, match="multi-agent layout"):
+        model_class("MlpPolicy", DummyVecEnv([lambda: gym.make("CartPole-v1")]), **kwargs)
+    with pytest.raises(TypeError, match="make_vec_env"):
+        model_class("CnnPolicy", "pistonball_5", **kwargs)
+    with pytest.raises(ValueError, match='Use "CnnPolicy"'):
+        model_class("MlpPolicy", tiny_env(), **kwargs)
+    vector_env = make_vec_env(VectorTeamEnv, n_envs=1)
+    with pytest.raises(ValueError, match='Use "MlpPolicy"'):
+        model_class("CnnPolicy", vector_env, **kwargs)
+    model_class("MlpPolicy", vector_env, **kwargs).learn(60)
+
+
+def test_seq_len_longer_than_an_episode() -> None:
+    validate_seq_len(16, 15)
+    with pytest.raises(ValueError, match="longer than an episode"):
+        validate_seq_len(17, 15)
+    with pytest.raises(ValueError, match=">= 2"):
+        validate_seq_len(1, None)
