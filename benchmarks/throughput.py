@@ -100,7 +100,7 @@ def main() -> None:
     lines = [
         f"$ python {' '.join(sys.argv)}",
         f"machine: {platform.processor() or platform.machine()}, {th.get_num_threads()} torch threads, torch {th.__version__}",
-        f"task {TASK}, {args.n_envs} copies x 5 agents, {args.image_size}x{args.image_size} gray, frame_stack {args.frame_stack}",
+        f"task {TASK}, {args.n_envs} copies x 5 agents, {args.image_size}px gray, frame_stack {args.frame_stack}",
         "",
         f"{'algo':<8} {'agent-steps/s':>14} {'s/update bf16':>14} {'s/update fp32':>14} {'fp32/bf16':>10}",
     ]

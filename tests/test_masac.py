@@ -11,7 +11,7 @@ from stable_baselines3.common.logger import configure
 
 from sb3_clwpo import MASAC, TeamEvalCallback
 from sb3_clwpo.common.callbacks import StopTrainingOnTeamEpisodes, TeamEpisodeLogger
-from sb3_clwpo.masac.masac import soft_state_value, soft_td_target
+from sb3_clwpo.common.soft_actor_critic import soft_state_value, soft_td_target
 from tests.conftest import TINY_MASAC, tiny_env
 
 
@@ -39,12 +39,12 @@ def test_soft_td_target_bootstraps_unless_terminated() -> None:
 def test_critic_input_layout() -> None:
     model = MASAC("CnnPolicy", tiny_env(n_envs=1), **TINY_MASAC)
     critic = model.policy.critic
-    features = th.arange(5 * 16, dtype=th.float32).reshape(1, 5, 16)
+    features = th.arange(5 * 16, dtype=th.float32).reshape(1, 5 * 16)  # joint state: all agents' features
     actions = th.nn.functional.one_hot(th.tensor([[0, 1, 2, 0, 1]]), 3).float()
     x = critic.critic_input(features, actions, None)
     assert x.shape == (1, 5, 5 * 16 + 5 * 3 + 5)
     for agent in range(5):
-        th.testing.assert_close(x[0, agent, :80], features.reshape(-1))
+        th.testing.assert_close(x[0, agent, :80], features[0])
         acts = x[0, agent, 80:95].reshape(5, 3)
         assert float(acts[agent].abs().sum()) == 0.0  # own slot empty for discrete critics
         others = [j for j in range(5) if j != agent]

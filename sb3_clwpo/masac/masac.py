@@ -9,38 +9,18 @@ from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 from stable_baselines3.common.utils import polyak_update
 
-from sb3_clwpo.common.distributions import CategoricalHead
 from sb3_clwpo.common.off_policy import MultiAgentOffPolicyAlgorithm
+from sb3_clwpo.common.soft_actor_critic import (
+    make_temperatures,
+    resolve_target_entropy,
+    soft_actor_loss,
+    soft_critic_loss,
+    temperature_loss,
+)
 from sb3_clwpo.common.type_aliases import MultiAgentSequenceSamples
 from sb3_clwpo.masac.policies import CnnPolicy, MASACPolicy, MlpPolicy
 
 SelfMASAC = TypeVar("SelfMASAC", bound="MASAC")
-
-# Fraction of the maximum entropy log|A| used as the discrete target entropy (CleanRL's SAC-discrete value;
-# the 0.98 of Christodoulou 2019 keeps policies close to uniform for very long).
-DISCRETE_TARGET_ENTROPY_SCALE = 0.89
-
-
-def soft_state_value(
-    q_values: th.Tensor, ent_coef: th.Tensor, log_prob: th.Tensor, probs: th.Tensor | None = None
-) -> th.Tensor:
-    """
-    The soft value inside Eq. 4: ``E_a [min_m Q^m(o, a) - alpha_i log pi_i(a | o^i)]``.
-
-    :param q_values: ``(B, n, A)`` min-over-critics Q of every own action (discrete) or ``(B, n)`` of the sampled one
-    :param ent_coef: ``(n,)`` temperatures alpha_i
-    :param log_prob: ``(B, n, A)`` log-probabilities of every action (discrete) or ``(B, n)`` of the sampled one
-    :param probs: ``(B, n, A)`` probabilities (discrete: the expectation is an exact sum), None for continuous
-    :return: ``(B, n)``
-    """
-    if probs is None:
-        return q_values - ent_coef * log_prob
-    return (probs * (q_values - ent_coef[:, None] * log_prob)).sum(-1)
-
-
-def soft_td_target(rewards: th.Tensor, terminated: th.Tensor, gamma: float, next_value: th.Tensor) -> th.Tensor:
-    """Eq. 4: ``y_i = r^i + gamma (1 - terminated) V_i(o')``; time-limit ends bootstrap. Shapes ``(B, n)``, ``(B,)``."""
-    return rewards + (1.0 - terminated).unsqueeze(-1) * gamma * next_value
 
 
 class MASAC(MultiAgentOffPolicyAlgorithm):
@@ -146,25 +126,10 @@ class MASAC(MultiAgentOffPolicyAlgorithm):
     def _setup_model(self) -> None:
         super()._setup_model()
         self._create_aliases()
-        head = self.policy.head
-        if self.target_entropy == "auto":
-            if isinstance(head, CategoricalHead):
-                self.target_entropy_value = DISCRETE_TARGET_ENTROPY_SCALE * float(np.log(head.n_actions))
-            else:
-                self.target_entropy_value = -float(head.act_dim)
-        else:
-            self.target_entropy_value = float(self.target_entropy)
-        n_agents = self.n_agents
-        if isinstance(self.ent_coef, str) and self.ent_coef.startswith("auto"):
-            init_value = float(self.ent_coef.split("_")[1]) if "_" in self.ent_coef else 1.0
-            if init_value <= 0:
-                raise ValueError(f"The initial value of ent_coef must be > 0, got {init_value}.")
-            # One learned temperature per agent (Eq. 5).
-            self.log_ent_coef = th.full((n_agents,), np.log(init_value), device=self.device).requires_grad_(True)
-            self.ent_coef_optimizer: th.optim.Optimizer | None = th.optim.Adam([self.log_ent_coef], lr=self.lr_schedule(1))
-        else:
-            self.log_ent_coef = th.full((n_agents,), np.log(float(self.ent_coef)), device=self.device)
-            self.ent_coef_optimizer = None
+        self.target_entropy_value = resolve_target_entropy(self.policy.head, self.target_entropy)
+        self.log_ent_coef, self.ent_coef_optimizer = make_temperatures(
+            self.ent_coef, self.n_agents, self.device, self.lr_schedule(1)
+        )
 
     def _create_aliases(self) -> None:
         self.actor = self.policy.actor
@@ -192,65 +157,35 @@ class MASAC(MultiAgentOffPolicyAlgorithm):
     def _update(self, data: MultiAgentSequenceSamples) -> dict[str, float]:
         """One gradient step of critics (Eq. 3-4), actors (Eq. 2) and temperatures (Eq. 5)."""
         policy, head = self.policy, self.policy.head
-        discrete = isinstance(head, CategoricalHead)
         # One encoder pass over both rows of each window; row 1 is the next observation.
         features = policy.encode(data.observations)
-        obs_features, next_features = features[:, 0], features[:, 1].detach()
+        batch = features.shape[0]
+        state, next_state = features[:, 0].reshape(batch, -1), features[:, 1].detach().reshape(batch, -1)
         actions, rewards = data.actions[:, 1], data.rewards[:, 1]
         # A window that crosses a reset (row 1 starts an episode) is not a transition.
         valid = (1.0 - data.is_first[:, 1]).unsqueeze(-1).expand_as(rewards)
-        n_valid = valid.sum().clamp(min=1.0)
         ent_coef = self.log_ent_coef.detach().exp()
-        action_enc = head.encode(actions)
-
         with th.no_grad():
-            next_sample = policy.act(next_features)
-            if discrete:
-                # Teammates act from their current policies; agent i's own next action is summed over exactly.
-                next_q = th.min(th.stack(policy.q_values(next_features, next_sample.encoded, target=True)), dim=0).values
-                assert next_sample.log_probs is not None
-                next_v = soft_state_value(next_q, ent_coef, next_sample.log_probs, next_sample.probs)
-            else:
-                q_list = policy.q_values(next_features, next_sample.action, own_actions=next_sample.action, target=True)
-                next_q = th.min(th.stack(q_list), dim=0).values.squeeze(-1)
-                next_v = soft_state_value(next_q, ent_coef, next_sample.log_prob)
-            target_q = soft_td_target(rewards, data.terminated[:, 1], self.gamma, next_v)
-
-        own = None if discrete else action_enc
-        current_q = policy.q_values(obs_features, action_enc, own_actions=own)
-        if discrete:
-            current_q = [q.gather(-1, actions.long().unsqueeze(-1)).squeeze(-1) for q in current_q]
-        else:
-            current_q = [q.squeeze(-1) for q in current_q]
-        critic_loss = sum(0.5 * (((q - target_q) ** 2) * valid).sum() / n_valid for q in current_q)  # Eq. 3
-        assert isinstance(critic_loss, th.Tensor)
+            next_sample = policy.act(features[:, 1])
+        critic_loss, q_value = soft_critic_loss(
+            head, policy.q_values, policy.target_q_values, state, next_state, actions, rewards,
+            data.terminated[:, 1], valid, next_sample, ent_coef, self.gamma,
+        )  # fmt: skip
         self._check_finite({"critic_loss": critic_loss})
         policy.critic_optimizer.zero_grad()
         critic_loss.backward()
         policy.critic_optimizer.step()
 
-        # Actors (Eq. 2) on detached features, against the just-updated critics (as SB3's SAC);
-        # teammates' actions are the buffer actions.
-        sample = policy.act(obs_features.detach())
-        if discrete:
-            with th.no_grad():
-                q_pi = th.min(th.stack(policy.q_values(obs_features.detach(), action_enc)), dim=0).values
-            assert sample.probs is not None and sample.log_probs is not None
-            # Eq. 2 as the exact expectation over agent i's actions: minimise E_pi[alpha log pi - Q].
-            actor_terms = -soft_state_value(q_pi, ent_coef, sample.log_probs, sample.probs)
-            entropy = -(sample.probs * sample.log_probs).sum(-1)
-        else:
-            q_list = policy.q_values(obs_features.detach(), action_enc, own_actions=sample.action)
-            actor_terms = -soft_state_value(th.min(th.stack(q_list), dim=0).values.squeeze(-1), ent_coef, sample.log_prob)
-            entropy = -sample.log_prob
+        # Actors on detached features (the encoder learns from the critic), against the updated critics.
+        sample = policy.act(features[:, 0].detach())
+        actor_terms, entropy = soft_actor_loss(head, policy.q_values, state.detach(), actions, sample, ent_coef)
         actor_loss = actor_terms.mean()
         self._check_finite({"actor_loss": actor_loss})
         policy.actor_optimizer.zero_grad()
         actor_loss.backward()
         policy.actor_optimizer.step()
 
-        # Temperatures (Eq. 5): raise alpha_i when agent i's entropy is below the target.
-        ent_coef_loss = (self.log_ent_coef * (entropy.detach() - self.target_entropy_value)).mean()
+        ent_coef_loss = temperature_loss(self.log_ent_coef, entropy, self.target_entropy_value)
         if self.ent_coef_optimizer is not None:
             self.ent_coef_optimizer.zero_grad()
             ent_coef_loss.backward()
@@ -262,7 +197,7 @@ class MASAC(MultiAgentOffPolicyAlgorithm):
             "ent_coef_loss": ent_coef_loss.item(),
             "ent_coef": float(ent_coef.mean()),
             "entropy": float(entropy.detach().mean()),
-            "q_value": float(current_q[0].detach().mean()),
+            "q_value": float(q_value),
         }
         for idx, agent in enumerate(self.env_layout.agent_ids if self.env_layout else []):
             logs[f"ent_coef/{agent}"] = float(ent_coef[idx])

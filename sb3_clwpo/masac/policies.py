@@ -2,11 +2,8 @@
 MASAC policy: per-agent encoders and actors, centralised twin critics per agent (paper Eq. 2-5).
 
 All per-agent modules are agent-batched (``sb3_clwpo.common.layers``): ``n`` agents cost one kernel
-call. The critics of agent ``i`` see the joint observation features of all agents and the joint
-action. For discrete actions they output one value per own action given the teammates' actions
-(``Q_i(o, a^{-i}, .)``), so the expectations over agent ``i``'s own policy in Eq. 2 and Eq. 4 are
-exact sums (discrete SAC, Christodoulou 2019); for continuous actions they take the full joint
-action and output one value.
+call. The critics of agent ``i`` (``JointCritic``) see the features of every agent's observation and
+the joint action.
 """
 
 from typing import Any
@@ -15,70 +12,12 @@ import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
-from torch import nn
 
 from sb3_clwpo.common.distributions import ActionSample, CategoricalHead, make_action_head
 from sb3_clwpo.common.encoders import make_agent_encoder
 from sb3_clwpo.common.layers import AgentMLP
 from sb3_clwpo.common.precision import autocast
-
-
-class JointCritic(nn.Module):
-    """
-    ``n_critics`` centralised critics per agent: ``(joint features, joint actions) -> (B, n, n_q)``.
-
-    Agent ``i``'s input is every agent's features, every teammate's action (its own slot is zero
-    for discrete actions and its own action for continuous ones) and a one-hot agent id (which
-    distinguishes agents when ``shared=True``).
-
-    :param n_agents: Number of agents
-    :param features_dim: Features per agent
-    :param action_dim: Width of one encoded action (one-hot size or action dimension)
-    :param n_q: Outputs per agent (number of discrete actions, or 1)
-    :param net_arch: Hidden layer sizes
-    :param n_critics: Number of critics (2: the twin critics of Eq. 2-4)
-    :param shared: Share the critic weights between agents
-    """
-
-    eye: th.Tensor
-
-    def __init__(
-        self,
-        n_agents: int,
-        features_dim: int,
-        action_dim: int,
-        n_q: int,
-        net_arch: list[int],
-        n_critics: int = 2,
-        shared: bool = False,
-    ) -> None:
-        super().__init__()
-        self.n_agents, self.action_dim = n_agents, action_dim
-        in_features = n_agents * features_dim + n_agents * action_dim + n_agents
-        self.q_networks = nn.ModuleList(
-            [AgentMLP(n_agents, in_features, net_arch, n_q, shared=shared, layer_norm=True) for _ in range(n_critics)]
-        )
-        self.register_buffer("eye", th.eye(n_agents), persistent=False)
-
-    def critic_input(self, features: th.Tensor, actions: th.Tensor, own_actions: th.Tensor | None) -> th.Tensor:
-        """
-        :param features: ``(B, n, F)`` features of every agent
-        :param actions: ``(B, n, A)`` encoded joint action (teammates' actions for each agent)
-        :param own_actions: ``(B, n, A)`` each agent's own action in its own slot, or None (zeros)
-        :return: ``(B, n, D)`` one input row per agent
-        """
-        batch = features.shape[0]
-        eye = self.eye.to(actions.dtype)
-        per_agent = actions.unsqueeze(1) * (1.0 - eye).unsqueeze(-1)  # (B, i, j, A): teammates j of agent i
-        if own_actions is not None:
-            per_agent = per_agent + own_actions.unsqueeze(2) * eye.unsqueeze(-1)
-        joint = features.reshape(batch, 1, -1).expand(batch, self.n_agents, -1)
-        ids = self.eye.to(features.dtype).expand(batch, -1, -1)
-        return th.cat([joint, per_agent.reshape(batch, self.n_agents, -1).to(features.dtype), ids], dim=-1)
-
-    def forward(self, features: th.Tensor, actions: th.Tensor, own_actions: th.Tensor | None = None) -> list[th.Tensor]:
-        x = self.critic_input(features, actions, own_actions)
-        return [q(x) for q in self.q_networks]
+from sb3_clwpo.common.soft_actor_critic import JointCritic
 
 
 class MASACPolicy(BasePolicy):
@@ -136,10 +75,10 @@ class MASACPolicy(BasePolicy):
             self.encoder.to(memory_format=th.channels_last)  # type: ignore[call-overload]
         self.actor = AgentMLP(n, self.features_dim, self.net_arch, self.head.n_outputs, shared=shared)
         n_q = self.head.n_actions if isinstance(self.head, CategoricalHead) else 1
-        self.critic = JointCritic(n, self.features_dim, self.head.action_dim, n_q, self.net_arch, self.n_critics, shared)
-        self.critic_target = JointCritic(
-            n, self.features_dim, self.head.action_dim, n_q, self.net_arch, self.n_critics, shared
-        )
+        # The critics' joint state is every agent's features side by side.
+        state_dim = n * self.features_dim
+        self.critic = JointCritic(n, state_dim, self.head.action_dim, n_q, self.net_arch, self.n_critics, shared)
+        self.critic_target = JointCritic(n, state_dim, self.head.action_dim, n_q, self.net_arch, self.n_critics, shared)
         self.critic_target.load_state_dict(self.critic.state_dict())
         self.critic_target.requires_grad_(False)
         self.actor_optimizer = self.optimizer_class(self.actor.parameters(), lr=lr_schedule(1), **self.optimizer_kwargs)  # type: ignore[call-arg]
@@ -174,12 +113,14 @@ class MASACPolicy(BasePolicy):
             params = self.actor(features)
         return self.head.sample(params, deterministic)
 
-    def q_values(
-        self, features: th.Tensor, actions: th.Tensor, own_actions: th.Tensor | None = None, target: bool = False
-    ) -> list[th.Tensor]:
-        critic = self.critic_target if target else self.critic
+    def q_values(self, state: th.Tensor, actions: th.Tensor, own_actions: th.Tensor | None = None) -> list[th.Tensor]:
+        """Twin Q of every agent on the joint state ``(B, n * F)`` (all agents' features)."""
         with self.autocast():
-            return [q.float() for q in critic(features, actions, own_actions)]
+            return [q.float() for q in self.critic(state, actions, own_actions)]
+
+    def target_q_values(self, state: th.Tensor, actions: th.Tensor, own_actions: th.Tensor | None = None) -> list[th.Tensor]:
+        with self.autocast():
+            return [q.float() for q in self.critic_target(state, actions, own_actions)]
 
     # --- SB3 interface ------------------------------------------------------------------------
     def forward(self, obs: PyTorchObs, deterministic: bool = False) -> th.Tensor:

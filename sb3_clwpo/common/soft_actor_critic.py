@@ -1,0 +1,232 @@
+"""
+Multi-agent soft actor-critic pieces shared by MASAC and CLWPO's model-free half (paper Eq. 2-5).
+
+- ``JointCritic``: ``n_critics`` centralised critics per agent over a joint state (MASAC: every agent's
+  observation features; CLWPO: the global latent ``s_t``), the teammates' actions and the agent id.
+  For discrete actions it outputs one value per own action, ``Q_i(s, a^{-i}, .)``, so that the
+  expectations over agent ``i``'s own policy in Eq. 2 and Eq. 4 are exact sums (discrete SAC,
+  Christodoulou 2019); for continuous actions it takes the full joint action and outputs one value.
+- ``soft_state_value`` / ``soft_td_target``: the soft value and the target ``y_i`` of Eq. 4.
+- ``soft_critic_loss`` (Eq. 3), ``soft_actor_loss`` (Eq. 2), ``temperature_loss`` (Eq. 5).
+"""
+
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+import torch as th
+from torch import nn
+
+from sb3_clwpo.common.distributions import ActionHead, ActionSample, CategoricalHead
+from sb3_clwpo.common.layers import AgentMLP
+
+
+class JointCritic(nn.Module):
+    """
+    Centralised critics: ``(joint state (B, D), joint actions (B, n, A)) -> n_critics x (B, n, n_q)``.
+
+    Agent ``i``'s input row is the joint state, every teammate's action (its own slot is zero for
+    discrete actions and its own action for continuous ones) and a one-hot agent id (which tells
+    agents apart when ``shared=True``).
+
+    :param n_agents: Number of agents
+    :param state_dim: Size of the joint state
+    :param action_dim: Width of one encoded action (one-hot size or action dimension)
+    :param n_q: Outputs per agent (number of discrete actions, or 1)
+    :param net_arch: Hidden layer sizes
+    :param n_critics: Number of critics (2: the twin critics of Eq. 2-4)
+    :param shared: One critic network for all agents
+    """
+
+    eye: th.Tensor
+
+    def __init__(
+        self,
+        n_agents: int,
+        state_dim: int,
+        action_dim: int,
+        n_q: int,
+        net_arch: list[int],
+        n_critics: int = 2,
+        shared: bool = False,
+    ) -> None:
+        super().__init__()
+        self.n_agents, self.action_dim = n_agents, action_dim
+        in_features = state_dim + n_agents * action_dim + n_agents
+        self.q_networks = nn.ModuleList(
+            [AgentMLP(n_agents, in_features, net_arch, n_q, shared=shared, layer_norm=True) for _ in range(n_critics)]
+        )
+        self.register_buffer("eye", th.eye(n_agents), persistent=False)
+
+    def critic_input(self, state: th.Tensor, actions: th.Tensor, own_actions: th.Tensor | None) -> th.Tensor:
+        """
+        :param state: ``(B, D)`` joint state
+        :param actions: ``(B, n, A)`` encoded joint action (the teammates' actions for each agent)
+        :param own_actions: ``(B, n, A)`` each agent's own action for its own slot, or None (zeros)
+        :return: ``(B, n, D + n * A + n)`` one input row per agent
+        """
+        batch = state.shape[0]
+        eye = self.eye.to(actions.dtype)
+        per_agent = actions.unsqueeze(1) * (1.0 - eye).unsqueeze(-1)  # (B, i, j, A): teammates j of agent i
+        if own_actions is not None:
+            per_agent = per_agent + own_actions.unsqueeze(2) * eye.unsqueeze(-1)
+        joint = state.unsqueeze(1).expand(batch, self.n_agents, -1)
+        ids = self.eye.to(state.dtype).expand(batch, -1, -1)
+        return th.cat([joint, per_agent.reshape(batch, self.n_agents, -1).to(state.dtype), ids], dim=-1)
+
+    def forward(self, state: th.Tensor, actions: th.Tensor, own_actions: th.Tensor | None = None) -> list[th.Tensor]:
+        x = self.critic_input(state, actions, own_actions)
+        return [q(x) for q in self.q_networks]
+
+
+def soft_state_value(
+    q_values: th.Tensor, ent_coef: th.Tensor, log_prob: th.Tensor, probs: th.Tensor | None = None
+) -> th.Tensor:
+    """
+    The soft value inside Eq. 4: ``E_a [min_m Q^m(s, a) - alpha_i log pi_i(a | s^i)]``.
+
+    :param q_values: ``(B, n, A)`` min-over-critics Q of every own action (discrete) or ``(B, n)`` of the sampled one
+    :param ent_coef: ``(n,)`` temperatures alpha_i
+    :param log_prob: ``(B, n, A)`` log-probabilities of every action (discrete) or ``(B, n)`` of the sampled one
+    :param probs: ``(B, n, A)`` probabilities (discrete: the expectation is an exact sum), None for continuous
+    :return: ``(B, n)``
+    """
+    if probs is None:
+        return q_values - ent_coef * log_prob
+    return (probs * (q_values - ent_coef[:, None] * log_prob)).sum(-1)
+
+
+def soft_td_target(rewards: th.Tensor, terminated: th.Tensor, gamma: float, next_value: th.Tensor) -> th.Tensor:
+    """Eq. 4: ``y_i = r^i + gamma (1 - terminated) V_i(s')``; time-limit ends bootstrap. Shapes ``(B, n)``, ``(B,)``."""
+    return rewards + (1.0 - terminated).unsqueeze(-1) * gamma * next_value
+
+
+QFunction = Callable[..., list[th.Tensor]]
+
+
+def _min_q(q_function: QFunction, *args: Any, **kwargs: Any) -> th.Tensor:
+    return th.min(th.stack(q_function(*args, **kwargs)), dim=0).values
+
+
+def soft_critic_loss(
+    head: ActionHead,
+    q_function: QFunction,
+    target_q_function: QFunction,
+    state: th.Tensor,
+    next_state: th.Tensor,
+    actions: th.Tensor,
+    rewards: th.Tensor,
+    terminated: th.Tensor,
+    valid: th.Tensor,
+    next_sample: ActionSample,
+    ent_coef: th.Tensor,
+    gamma: float,
+) -> tuple[th.Tensor, th.Tensor]:
+    """
+    Eq. 3 with the target of Eq. 4, averaged over valid transitions and agents.
+
+    Teammates' next actions are sampled from their current policies (``next_sample``); agent ``i``'s
+    own next action is summed over exactly for discrete actions.
+
+    :param head: The action head (discrete or continuous)
+    :param q_function: ``(state, actions, own_actions=None) -> [Q^m]``, each ``(B, n, n_q)``
+    :param target_q_function: The same with the target critics
+    :param state: ``(B, D)`` joint state at t
+    :param next_state: ``(B, D)`` joint state at t + 1 (no gradient is taken through it)
+    :param actions: ``(B, n)`` or ``(B, n, d)`` buffer actions at t
+    :param rewards: ``(B, n)`` rewards r_{t+1}
+    :param terminated: ``(B,)`` 1 where s_{t+1} is terminal (not a time limit)
+    :param valid: ``(B, n)`` 1 for real transitions (0 where the window crosses a reset)
+    :param next_sample: The current policies' action sample at t + 1
+    :param ent_coef: ``(n,)`` temperatures
+    :param gamma: Discount factor
+    :return: ``(loss, mean Q of the first critic)``
+    """
+    discrete = isinstance(head, CategoricalHead)
+    with th.no_grad():
+        if discrete:
+            next_q = _min_q(target_q_function, next_state, next_sample.encoded)
+            assert next_sample.log_probs is not None
+            next_v = soft_state_value(next_q, ent_coef, next_sample.log_probs, next_sample.probs)
+        else:
+            next_q = _min_q(target_q_function, next_state, next_sample.action, own_actions=next_sample.action).squeeze(-1)
+            next_v = soft_state_value(next_q, ent_coef, next_sample.log_prob)
+        target_q = soft_td_target(rewards, terminated, gamma, next_v)
+    action_enc = head.encode(actions)
+    current_q = q_function(state, action_enc, own_actions=None if discrete else action_enc)
+    if discrete:
+        current_q = [q.gather(-1, actions.long().unsqueeze(-1)).squeeze(-1) for q in current_q]
+    else:
+        current_q = [q.squeeze(-1) for q in current_q]
+    n_valid = valid.sum().clamp(min=1.0)
+    loss = th.stack([0.5 * (((q - target_q) ** 2) * valid).sum() / n_valid for q in current_q]).sum()
+    return loss, current_q[0].detach().mean()
+
+
+def soft_actor_loss(
+    head: ActionHead,
+    q_function: QFunction,
+    state: th.Tensor,
+    actions: th.Tensor,
+    sample: ActionSample,
+    ent_coef: th.Tensor,
+) -> tuple[th.Tensor, th.Tensor]:
+    """
+    Eq. 2 per agent: minimise ``E_{a^i ~ pi_i}[alpha_i log pi_i(a^i) - min_m Q^m_i(s, a^{-i}, a^i)]``.
+
+    Teammates' actions are the buffer actions. Discrete: exact expectation over agent ``i``'s actions
+    (Q is not differentiated). Continuous: reparameterised, the gradient flows through Q to the action
+    only (the caller steps the actor optimizer alone).
+
+    :return: ``(per-agent loss (B, n), entropy estimate (B, n))``
+    """
+    action_enc = head.encode(actions)
+    if isinstance(head, CategoricalHead):
+        with th.no_grad():
+            q_pi = _min_q(q_function, state, action_enc)
+        assert sample.probs is not None and sample.log_probs is not None
+        entropy = -(sample.probs * sample.log_probs).sum(-1)
+        return -soft_state_value(q_pi, ent_coef, sample.log_probs, sample.probs), entropy
+    q_pi = _min_q(q_function, state, action_enc, own_actions=sample.action).squeeze(-1)
+    return -soft_state_value(q_pi, ent_coef, sample.log_prob), -sample.log_prob
+
+
+def temperature_loss(log_ent_coef: th.Tensor, entropy: th.Tensor, target_entropy: float) -> th.Tensor:
+    """Eq. 5 in log-space: raise ``alpha_i`` when agent ``i``'s entropy is below the target."""
+    return (log_ent_coef * (entropy.detach() - target_entropy)).mean()
+
+
+# Fraction of the maximum entropy log|A| used as the discrete target entropy (CleanRL's SAC-discrete value;
+# the 0.98 of Christodoulou 2019 keeps policies close to uniform for very long).
+DISCRETE_TARGET_ENTROPY_SCALE = 0.89
+
+
+def resolve_target_entropy(head: ActionHead, target_entropy: str | float) -> float:
+    """``"auto"``: ``0.89 log|A|`` for discrete actions, ``-act_dim`` for continuous ones."""
+    if target_entropy != "auto":
+        return float(target_entropy)
+    if isinstance(head, CategoricalHead):
+        return DISCRETE_TARGET_ENTROPY_SCALE * float(np.log(head.n_actions))
+    return -float(head.act_dim)
+
+
+def make_temperatures(
+    ent_coef: str | float, n_agents: int, device: th.device, learning_rate: float
+) -> tuple[th.Tensor, th.optim.Optimizer | None]:
+    """
+    One temperature ``alpha_i`` per agent (Eq. 5), as ``log alpha`` (SB3's parameterisation).
+
+    :param ent_coef: ``"auto"`` (learned from 1), ``"auto_<v>"`` (learned from v) or a fixed float
+    :return: ``(log_ent_coef (n,), its optimizer or None when fixed)``
+    """
+    if isinstance(ent_coef, str):
+        if not ent_coef.startswith("auto"):
+            raise ValueError(f"ent_coef must be 'auto', 'auto_<init>' or a float, got {ent_coef!r}.")
+        init_value = float(ent_coef.split("_")[1]) if "_" in ent_coef else 1.0
+        if init_value <= 0:
+            raise ValueError(f"The initial value of ent_coef must be > 0, got {init_value}.")
+        log_ent_coef = th.full((n_agents,), float(np.log(init_value)), device=device).requires_grad_(True)
+        return log_ent_coef, th.optim.Adam([log_ent_coef], lr=learning_rate)
+    if ent_coef <= 0:
+        raise ValueError(f"A fixed ent_coef must be > 0, got {ent_coef}.")
+    return th.full((n_agents,), float(np.log(ent_coef)), device=device), None
