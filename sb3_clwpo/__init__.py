@@ -1,5 +1,6 @@
 import os
 
+from sb3_clwpo.clwpo import CLWPO
 from sb3_clwpo.common.envs import MultiAgentVecEnv, make_vec_env
 from sb3_clwpo.common.evaluation import TeamEvalCallback, evaluate_team_policy
 from sb3_clwpo.masac import MASAC
@@ -9,4 +10,4 @@ version_file = os.path.join(os.path.dirname(__file__), "version.txt")
 with open(version_file) as file_handler:
     __version__ = file_handler.read().strip()
 
-__all__ = ["MASAC", "MultiAgentVecEnv", "TeamEvalCallback", "evaluate_team_policy", "make_vec_env"]
+__all__ = ["CLWPO", "MASAC", "MultiAgentVecEnv", "TeamEvalCallback", "evaluate_team_policy", "make_vec_env"]

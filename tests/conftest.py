@@ -78,3 +78,12 @@ def env() -> MultiAgentVecEnv:
 # One intra-op thread: the tests are tiny, and two processes each spinning two OpenMP threads on a
 # 2-core machine slow each other down by an order of magnitude.
 th.set_num_threads(1)
+
+TINY_CLWPO: dict[str, Any] = {
+    "learning_starts": 60,
+    "batch_size": 4,
+    "seq_len": 6,
+    "buffer_size": 800,
+    "train_freq": 2,
+    "policy_kwargs": {"embed_dim": 16, "hidden_dim": 16, "local_dim": 8, "global_dim": 8, "mlp_dim": 32, "net_arch": [32]},
+}

@@ -5,12 +5,12 @@ import pytest
 import torch as th
 from stable_baselines3.common.vec_env import DummyVecEnv
 
-from sb3_clwpo import MASAC, make_vec_env
+from sb3_clwpo import CLWPO, MASAC, make_vec_env
 from sb3_clwpo.common.buffers import MultiAgentSequenceReplayBuffer
 from sb3_clwpo.common.off_policy import validate_seq_len
-from tests.conftest import TINY_MASAC, VectorTeamEnv, tiny_env
+from tests.conftest import TINY_CLWPO, TINY_MASAC, VectorTeamEnv, tiny_env
 
-MODELS = [(MASAC, TINY_MASAC)]
+MODELS = [(MASAC, TINY_MASAC), (CLWPO, TINY_CLWPO)]
 
 
 @pytest.mark.parametrize(("model_class", "kwargs"), MODELS)

@@ -220,6 +220,15 @@ class MultiAgentSequenceReplayBuffer(ReplayBuffer):
         # SB3's VecEnv auto-resets, so next call's ``obs`` of a finished copy is its new episode's first observation
         self.needs_first_row = team_done.copy()
 
+    def _window_starts(self, seq_len: int) -> tuple[np.ndarray, np.ndarray]:
+        """Rows stored per copy and the number of windows of ``seq_len`` rows each copy can give."""
+        stored = np.where(self.full_per_copy, self.capacity, self.pos_per_copy)
+        return stored, np.maximum(stored - seq_len + 1, 0)
+
+    def can_sample(self, seq_len: int | None = None) -> bool:
+        """Whether at least one window of ``seq_len`` rows is stored (e.g. after loading a model without its buffer)."""
+        return bool(self._window_starts(self.seq_len if seq_len is None else seq_len)[1].sum() > 0)
+
     def sample(  # type: ignore[override]
         self,
         batch_size: int,
@@ -240,8 +249,7 @@ class MultiAgentSequenceReplayBuffer(ReplayBuffer):
         seq_len = self.seq_len if seq_len is None else seq_len
         if seq_len < 1 or batch_size < 1:
             raise ValueError(f"batch_size and seq_len must be >= 1, got {batch_size} and {seq_len}")
-        stored = np.where(self.full_per_copy, self.capacity, self.pos_per_copy)
-        n_starts = np.maximum(stored - seq_len + 1, 0)
+        stored, n_starts = self._window_starts(seq_len)
         total_starts = int(n_starts.sum())
         if total_starts == 0:
             raise ValueError(

@@ -251,6 +251,17 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
         return RolloutReturn(n_steps * env.num_envs, n_episodes, continue_training=True)
 
     # --- helpers for subclasses ---------------------------------------------------------------
+    def _buffer_ready(self, seq_len: int) -> bool:
+        """
+        Whether the buffer can give a batch. A model loaded without its replay buffer is past
+        ``learning_starts`` with an empty buffer: skip updates until it holds a window, instead of failing.
+        """
+        if self.replay_buffer.can_sample(seq_len):
+            return True
+        if self.verbose >= 1:
+            print(f"Skipping update: the replay buffer holds no window of {seq_len} rows yet.")
+        return False
+
     def _excluded_save_params(self) -> list[str]:
         return [*super()._excluded_save_params(), "_last_state", "_learn_callback"]
 

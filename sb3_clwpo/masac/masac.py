@@ -137,6 +137,8 @@ class MASAC(MultiAgentOffPolicyAlgorithm):
         self.critic_target = self.policy.critic_target
 
     def train(self, gradient_steps: int, batch_size: int = 64) -> None:
+        if not self._buffer_ready(2):
+            return
         self.policy.set_training_mode(True)
         optimizers = [self.policy.actor_optimizer, self.policy.critic_optimizer]
         if self.ent_coef_optimizer is not None:

@@ -1,0 +1,358 @@
+"""CLWPO: Contrastive Latent World for Policy Optimization (multi-agent, pixel-based, model-based)."""
+
+from typing import Any, ClassVar, TypeVar
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.buffers import ReplayBuffer
+from stable_baselines3.common.noise import ActionNoise
+from stable_baselines3.common.policies import BasePolicy
+from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
+from stable_baselines3.common.utils import polyak_update
+
+from sb3_clwpo.clwpo.adaptive_horizon import TeammateErrorTracker, adaptive_rollout_length, fixed_rollout_length
+from sb3_clwpo.clwpo.imagination import imagination_actor_loss, imagination_value_loss, imagine
+from sb3_clwpo.clwpo.latent_world_loss import cvb_loss
+from sb3_clwpo.clwpo.policies import CLWPOPolicy, CnnPolicy, MlpPolicy
+from sb3_clwpo.clwpo.teammate_models import teammate_errors, teammate_loss
+from sb3_clwpo.common.off_policy import MultiAgentOffPolicyAlgorithm
+from sb3_clwpo.common.soft_actor_critic import (
+    make_temperatures,
+    resolve_target_entropy,
+    soft_actor_loss,
+    soft_critic_loss,
+    temperature_loss,
+)
+from sb3_clwpo.common.type_aliases import MultiAgentSequenceSamples
+
+SelfCLWPO = TypeVar("SelfCLWPO", bound="CLWPO")
+
+
+class CLWPO(MultiAgentOffPolicyAlgorithm):
+    """
+    Contrastive Latent World for Policy Optimization (CLWPO).
+
+    Paper: "Acting Beyond Learning: Imagination-Assisted Decision-Making in the Visual-based Multi-Agent
+    Cooperative Scenarios" (Yang et al.). Builds on MASAC (Eq. 2-5), DreamerV1 (https://arxiv.org/abs/1912.01603)
+    and MAMBA (https://arxiv.org/abs/2205.15023).
+
+    Each update (``train``), in this order, with exactly one representation pass:
+
+    1. sample ``(B, T)`` windows; encode them once: per-agent CNN + GRU + MLP local latents ``s^i_t`` and
+       the VAE's global latent ``s_t`` (Eq. 6);
+    2. world-model step on the CVB (Eq. 7);
+    3. teammate-model step on the detached local latents (Eq. 8-9), and their errors ``eps_ij``;
+    4. MASAC critic step on the detached latents (Eq. 3-4);
+    5. HPO actor step: ``model_free_weight * MASAC actor loss (Eq. 2) + self-imagination loss (Eq. 11)``,
+       imagining ``h_i`` steps per agent (Eq. 10) from the posterior ``s_t``;
+    6. value step (Eq. 12) and temperature step (Eq. 5);
+    7. soft target updates (critics: ``tau``; values: ``value_tau``).
+
+    Ablations of the paper are flags: ``contrastive=False`` (CLWPO-rec_obs), ``rollout_length="fixed"``
+    (CLWPO-fixed_roll), ``model_free_weight=0`` (CLWPO-image, planning only).
+
+    :param policy: ``"CnnPolicy"``, ``"MlpPolicy"`` or a ``CLWPOPolicy`` subclass
+    :param env: A ``MultiAgentVecEnv`` from ``sb3_clwpo.make_vec_env``
+    :param learning_rate: Learning rate of actors, critics, values and teammate models
+    :param world_model_learning_rate: Learning rate of the representation model and latent world
+    :param buffer_size: Replay buffer size in rows (team steps, summed over env copies)
+    :param learning_starts: Agent-steps of uniformly random actions before learning starts
+    :param batch_size: Number of windows per update (``B``)
+    :param seq_len: Window length ``T`` (the paper's sequence length)
+    :param tau: Soft update coefficient of the target critics (the paper's zeta)
+    :param value_tau: Soft update coefficient of the slow value targets
+    :param gamma: Discount factor
+    :param lam: Lambda of the imagination lambda-returns
+    :param train_freq: Update every ``train_freq`` env steps (of all copies at once)
+    :param gradient_steps: Gradient steps per rollout
+    :param rollout_length: ``"adaptive"`` (Eq. 10, ``h_i = max(1, ceil(k min_j eps_ij / max_j eps_ij))``) or ``"fixed"`` (k)
+    :param rollout_k: The initial rollout length ``k``
+    :param model_free_weight: ``alpha_HPO``, weight of the MASAC actor loss in the HPO objective (0: CLWPO-image)
+    :param contrastive: InfoNCE state model (True) or pixel reconstruction (False: CLWPO-rec_obs)
+    :param kl_scale: Weight of the transition KL in the CVB
+    :param vae_kl_scale: Weight of the VAE KL in the CVB
+    :param free_nats: Free nats of the transition KL
+    :param error_decay: Smoothing of the teammate-model errors over updates
+    :param ent_coef: ``"auto"``, ``"auto_<init>"`` or a fixed float: per-agent temperatures (Eq. 5)
+    :param target_entropy: ``"auto"`` or a float
+    :param action_noise: Optional extra exploration noise (continuous actions)
+    :param replay_buffer_class: Replay buffer class (default ``MultiAgentSequenceReplayBuffer``)
+    :param replay_buffer_kwargs: Keyword arguments of the replay buffer
+    :param mixed_precision: bf16 autocast for network passes: ``"auto"``, ``True`` or ``False``
+    :param stats_window_size: Episodes averaged for ``rollout/`` statistics
+    :param tensorboard_log: Tensorboard log folder
+    :param policy_kwargs: Keyword arguments of the policy (latent sizes, ``net_arch``, ``share_agent_params``...)
+    :param verbose: 0 none, 1 info, 2 debug
+    :param seed: Seed of the random generators
+    :param device: Torch device
+    :param _init_setup_model: Build the networks at construction
+    """
+
+    policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"CnnPolicy": CnnPolicy, "MlpPolicy": MlpPolicy}
+    policy: CLWPOPolicy
+
+    def __init__(
+        self,
+        policy: str | type[CLWPOPolicy],
+        env: GymEnv | str | None,
+        learning_rate: float | Schedule = 3e-4,
+        world_model_learning_rate: float = 3e-4,
+        buffer_size: int = 100_000,
+        learning_starts: int = 5_000,
+        batch_size: int = 16,
+        seq_len: int = 16,
+        tau: float = 0.005,
+        value_tau: float = 0.02,
+        gamma: float = 0.99,
+        lam: float = 0.95,
+        train_freq: int | tuple[int, str] = 4,
+        gradient_steps: int = 1,
+        rollout_length: str = "adaptive",
+        rollout_k: int = 5,
+        model_free_weight: float = 1.0,
+        contrastive: bool = True,
+        kl_scale: float = 1.0,
+        vae_kl_scale: float = 0.1,
+        free_nats: float = 1.0,
+        error_decay: float = 0.99,
+        ent_coef: str | float = "auto",
+        target_entropy: str | float = "auto",
+        action_noise: ActionNoise | None = None,
+        replay_buffer_class: type[ReplayBuffer] | None = None,
+        replay_buffer_kwargs: dict[str, Any] | None = None,
+        mixed_precision: bool | str = "auto",
+        stats_window_size: int = 100,
+        tensorboard_log: str | None = None,
+        policy_kwargs: dict[str, Any] | None = None,
+        verbose: int = 0,
+        seed: int | None = None,
+        device: th.device | str = "auto",
+        _init_setup_model: bool = True,
+    ) -> None:
+        if rollout_length not in ("adaptive", "fixed"):
+            raise ValueError(f"rollout_length must be 'adaptive' (Eq. 10) or 'fixed', got {rollout_length!r}.")
+        if not isinstance(rollout_k, int | np.integer) or rollout_k < 1:
+            raise ValueError(f"rollout_k must be an int >= 1 (imagined steps), got {rollout_k!r}.")
+        if not (isinstance(model_free_weight, int | float) and np.isfinite(model_free_weight) and model_free_weight >= 0):
+            raise ValueError(f"model_free_weight (alpha_HPO) must be a finite float >= 0, got {model_free_weight!r}.")
+        policy_kwargs = {"contrastive": contrastive, "world_model_lr": world_model_learning_rate, **(policy_kwargs or {})}
+        super().__init__(
+            policy,
+            env,
+            learning_rate,
+            buffer_size=buffer_size,
+            learning_starts=learning_starts,
+            batch_size=batch_size,
+            tau=tau,
+            gamma=gamma,
+            train_freq=train_freq,
+            gradient_steps=gradient_steps,
+            action_noise=action_noise,
+            seq_len=seq_len,
+            mixed_precision=mixed_precision,
+            replay_buffer_class=replay_buffer_class,
+            replay_buffer_kwargs=replay_buffer_kwargs,
+            policy_kwargs=policy_kwargs,
+            stats_window_size=stats_window_size,
+            tensorboard_log=tensorboard_log,
+            verbose=verbose,
+            device=device,
+            seed=seed,
+            sde_support=False,
+        )
+        self.value_tau, self.lam = value_tau, lam
+        self.rollout_length, self.rollout_k, self.model_free_weight = rollout_length, int(rollout_k), float(model_free_weight)
+        self.kl_scale, self.vae_kl_scale, self.free_nats, self.error_decay = kl_scale, vae_kl_scale, free_nats, error_decay
+        self.ent_coef, self.target_entropy = ent_coef, target_entropy
+        if _init_setup_model:
+            self._setup_model()
+
+    def _setup_model(self) -> None:
+        super()._setup_model()
+        self._create_aliases()
+        self.target_entropy_value = resolve_target_entropy(self.policy.head, self.target_entropy)
+        self.log_ent_coef, self.ent_coef_optimizer = make_temperatures(
+            self.ent_coef, self.n_agents, self.device, self.lr_schedule(1)
+        )
+        self.teammate_error_tracker = TeammateErrorTracker(self.n_agents, self.error_decay)
+
+    def _create_aliases(self) -> None:
+        self.actor = self.policy.actor
+        self.critic = self.policy.critic
+        self.critic_target = self.policy.critic_target
+
+    def rollout_horizons(self) -> th.Tensor:
+        """The current ``h_i`` of every agent (Eq. 10, or ``k`` when fixed)."""
+        if self.rollout_length == "fixed":
+            return fixed_rollout_length(self.n_agents, self.rollout_k, self.device)
+        return adaptive_rollout_length(self.teammate_error_tracker.errors.to(self.device), self.rollout_k)
+
+    # --- acting -------------------------------------------------------------------------------
+    def _sample_action(
+        self, learning_starts: int, action_noise: ActionNoise | None = None, n_envs: int = 1
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Act through the recurrent policy; the GRU state records the action actually executed."""
+        assert self._last_obs is not None, "self._last_obs was not set"
+        policy_action, state = self.policy.predict(
+            self._last_obs,  # type: ignore[arg-type]
+            self._last_state,
+            self._last_episode_starts,
+            deterministic=False,
+        )
+        if self.num_timesteps < learning_starts:
+            policy_action = np.array([self.action_space.sample() for _ in range(n_envs)])
+        if isinstance(self.action_space, spaces.Box):
+            buffer_action = self.policy.scale_action(policy_action)
+            if action_noise is not None:
+                buffer_action = np.clip(buffer_action + action_noise(), -1, 1)
+            action = self.policy.unscale_action(buffer_action)
+        else:
+            buffer_action = action = policy_action
+        executed = self.policy.head.encode(th.as_tensor(buffer_action)).reshape(n_envs, -1).numpy()
+        self._last_state = (state[0], state[1], executed.astype(np.float32))
+        return action, buffer_action
+
+    # --- training -----------------------------------------------------------------------------
+    def train(self, gradient_steps: int, batch_size: int = 16) -> None:
+        if not self._buffer_ready(self.seq_len):
+            return
+        self.policy.set_training_mode(True)
+        policy = self.policy
+        optimizers = [policy.teammate_optimizer, policy.critic_optimizer, policy.actor_optimizer, policy.value_optimizer]
+        if self.ent_coef_optimizer is not None:
+            optimizers.append(self.ent_coef_optimizer)
+        self._update_learning_rate(optimizers)
+        logs: dict[str, list[float]] = {}
+        for _ in range(gradient_steps):
+            data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env, seq_len=self.seq_len)
+            for key, value in self._update(data).items():
+                logs.setdefault(key, []).append(value)
+            self._n_updates += 1
+            polyak_update(self.critic.parameters(), self.critic_target.parameters(), self.tau)
+            polyak_update(policy.value.parameters(), policy.value_target.parameters(), self.value_tau)
+        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
+        for key, values in logs.items():
+            self.logger.record(key, float(np.mean(values)))
+
+    def _step(self, optimizer: th.optim.Optimizer, loss: th.Tensor, name: str) -> None:
+        self._check_finite({name: loss})
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+
+    def _update(self, data: MultiAgentSequenceSamples) -> dict[str, float]:
+        policy, head, n = self.policy, self.policy.head, self.n_agents
+        logs: dict[str, float] = {}
+        # 1. One representation pass over the windows (posterior local and global latents).
+        prev_actions = head.encode(data.actions)
+        with policy.autocast():
+            posterior = policy.representation.observe(data.observations, prev_actions, data.is_first)
+
+        # 2. World model on the CVB (Eq. 7).
+        cvb = cvb_loss(
+            policy.representation, policy.world, posterior, data, prev_actions,
+            kl_scale=self.kl_scale, free_nats=self.free_nats, vae_kl_scale=self.vae_kl_scale,
+        )  # fmt: skip
+        self._step(policy.world_model_optimizer, cvb.total, "world_model/total")
+        for field, value in cvb._asdict().items():
+            logs[f"world_model/{field}"] = float(value.detach())
+
+        # Transitions (t -> t + 1) inside each window, on detached latents.
+        local, global_latent = posterior.local.detach().float(), posterior.global_latent.detach().float()
+        valid_rows = (1.0 - data.is_first[:, 1:]).flatten()
+        local_t, local_next = local[:, :-1].flatten(0, 1), local[:, 1:].flatten(0, 1)
+        state, next_state = global_latent[:, :-1].flatten(0, 1), global_latent[:, 1:].flatten(0, 1)
+        actions = data.actions[:, 1:].flatten(0, 1)
+        rewards = data.rewards[:, 1:].flatten(0, 1)
+        terminated = data.terminated[:, 1:].flatten()
+
+        # 3. Teammate models (Eq. 8-9) and their errors, which set the adaptive horizon (Eq. 10).
+        mate_loss, mate_params = teammate_loss(policy, local_t, actions, valid_rows)
+        self._step(policy.teammate_optimizer, mate_loss, "teammates/loss")
+        errors = self.teammate_error_tracker.update(teammate_errors(policy, local_t, mate_params).cpu())
+        horizons = self.rollout_horizons()
+        logs["teammates/loss"] = mate_loss.item()
+
+        # 4. MASAC critics on the global latent (Eq. 3-4).
+        ent_coef = self.log_ent_coef.detach().exp()
+        valid = valid_rows.unsqueeze(-1).expand(-1, n)
+        with th.no_grad():
+            next_sample = policy.act(local_next)
+        critic_loss, q_value = soft_critic_loss(
+            head, policy.q_values, policy.target_q_values, state, next_state, actions, rewards,
+            terminated, valid, next_sample, ent_coef, self.gamma,
+        )  # fmt: skip
+        self._step(policy.critic_optimizer, critic_loss, "train/critic_loss")
+
+        # 5. HPO actor: alpha_HPO * MASAC (Eq. 2) + self-imagination (Eq. 11) from the posterior s_t.
+        sample = policy.act(local_t)
+        masac_terms, entropy = soft_actor_loss(head, policy.q_values, state, actions, sample, ent_coef)
+        masac_actor_loss = (masac_terms * valid).sum() / valid.sum().clamp(min=1.0)
+        imagination = imagine(policy, global_latent.flatten(0, 1), horizons, self.gamma, self.lam)
+        imagination_loss = imagination_actor_loss(imagination, ent_coef)
+        actor_loss = self.model_free_weight * masac_actor_loss + imagination_loss
+        self._step(policy.actor_optimizer, actor_loss, "train/actor_loss")
+
+        # 6. Values on imagined states (Eq. 12) and temperatures (Eq. 5).
+        value_loss = imagination_value_loss(policy, imagination)
+        self._step(policy.value_optimizer, value_loss, "train/value_loss")
+        ent_coef_loss = temperature_loss(self.log_ent_coef, entropy, self.target_entropy_value)
+        if self.ent_coef_optimizer is not None:
+            self._step(self.ent_coef_optimizer, ent_coef_loss, "train/ent_coef_loss")
+
+        logs.update(
+            {
+                "train/critic_loss": critic_loss.item(),
+                "train/q_value": float(q_value),
+                "train/actor_loss": actor_loss.item(),
+                "train/masac_actor_loss": masac_actor_loss.item(),
+                "train/imagination_loss": imagination_loss.item(),
+                "train/imagined_return": float(
+                    (imagination.returns.detach() * imagination.mask).sum() / imagination.mask.sum()
+                ),
+                "train/value_loss": value_loss.item(),
+                "train/ent_coef": float(ent_coef.mean()),
+                "train/entropy": float(entropy.detach().mean()),
+            }
+        )
+        assert self.env_layout is not None
+        off_diagonal = 1.0 - th.eye(n)
+        for idx, agent in enumerate(self.env_layout.agent_ids):
+            logs[f"rollout_length/{agent}"] = float(horizons[idx])
+            logs[f"teammates/error_of_{agent}"] = float((errors[:, idx] * off_diagonal[:, idx]).sum() / max(n - 1, 1))
+        return logs
+
+    def learn(
+        self: SelfCLWPO,
+        total_timesteps: int,
+        callback: MaybeCallback = None,
+        log_interval: int = 4,
+        tb_log_name: str = "CLWPO",
+        reset_num_timesteps: bool = True,
+        progress_bar: bool = False,
+    ) -> SelfCLWPO:
+        return super().learn(
+            total_timesteps=total_timesteps,
+            callback=callback,
+            log_interval=log_interval,
+            tb_log_name=tb_log_name,
+            reset_num_timesteps=reset_num_timesteps,
+            progress_bar=progress_bar,
+        )
+
+    def _excluded_save_params(self) -> list[str]:
+        return [*super()._excluded_save_params(), "actor", "critic", "critic_target"]
+
+    def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
+        state_dicts = [
+            "policy",
+            "policy.world_model_optimizer",
+            "policy.teammate_optimizer",
+            "policy.critic_optimizer",
+            "policy.actor_optimizer",
+            "policy.value_optimizer",
+        ]
+        if self.ent_coef_optimizer is not None:
+            state_dicts.append("ent_coef_optimizer")
+        return state_dicts, ["log_ent_coef"]

@@ -1,0 +1,96 @@
+"""
+The CVB objective of Eq. 7 on one posterior pass, and the teammate-model loss of Eq. 8-9.
+
+``cvb_loss`` combines the terms of ``cvb.py`` over ``(B, T)`` windows (row layout of
+``MultiAgentSequenceSamples``: row ``t`` holds ``o_t``, ``a_{t-1}``, ``r_t`` and the flags of ``o_t``):
+
+- contrastive: InfoNCE between ``s_t`` and the joint observation embedding of ``o_t``, the other
+  ``B * T - 1`` rows of the batch as negatives (or, with ``contrastive=False``, pixel reconstruction);
+- reward: Gaussian log-likelihood (unit variance) of ``r_t`` given ``s_t``, per agent, on rows that are
+  not episode starts (their reward slot is empty);
+- continuation: Bernoulli log-likelihood of ``1 - terminated_t`` given ``s_t``;
+- kl: balanced transition KL between the posterior ``s_t`` and ``p(s_t | s_{t-1}, a_{t-1})`` for rows
+  whose predecessor is in the same episode;
+- vae_kl / vae_rec: ``KL(q(s_t | s^1..n_t) || N(0, I))`` and ``-log p(s^i_t | s_t)`` with a
+  stop-gradient on the reconstruction target ``s^i_t``.
+"""
+
+from typing import NamedTuple
+
+import torch as th
+import torch.nn.functional as F
+
+from sb3_clwpo.clwpo.cvb import balanced_kl, info_nce, standard_normal_kl
+from sb3_clwpo.clwpo.world_model import LatentWorld, Posterior, RepresentationModel
+from sb3_clwpo.common.type_aliases import MultiAgentSequenceSamples
+
+
+class CVBLoss(NamedTuple):
+    """Every term of Eq. 7 (as losses to minimise) and their weighted sum."""
+
+    total: th.Tensor
+    contrastive: th.Tensor  # InfoNCE loss, or the pixel reconstruction error when not contrastive
+    contrastive_accuracy: th.Tensor  # fraction of s_t whose best-scoring observation is its own (0 without InfoNCE)
+    reward: th.Tensor
+    continuation: th.Tensor
+    kl: th.Tensor
+    vae_kl: th.Tensor
+    vae_rec: th.Tensor
+
+
+def _masked_mean(values: th.Tensor, mask: th.Tensor) -> th.Tensor:
+    return (values * mask).sum() / mask.sum().clamp(min=1.0)
+
+
+def cvb_loss(
+    representation: RepresentationModel,
+    world: LatentWorld,
+    posterior: Posterior,
+    data: MultiAgentSequenceSamples,
+    prev_actions: th.Tensor,
+    kl_scale: float = 1.0,
+    kl_balance: float = 0.8,
+    free_nats: float = 1.0,
+    vae_kl_scale: float = 0.1,
+    temperature: float = 0.1,
+) -> CVBLoss:
+    """
+    Eq. 7 over a window batch.
+
+    :param representation: The representation model (VAE decoder)
+    :param world: The latent world (transition, heads, state model or pixel decoder)
+    :param posterior: ``representation.observe(...)`` on ``data``
+    :param data: The sampled windows
+    :param prev_actions: ``(B, T, n, A)`` encoded ``a_{t-1}`` (as given to ``observe``)
+    :param kl_scale: Weight of the transition KL
+    :param kl_balance: KL balancing (weight of the prior-training side)
+    :param free_nats: Free nats of the transition KL
+    :param vae_kl_scale: Weight of the VAE KL
+    :param temperature: InfoNCE temperature
+    """
+    global_latent = posterior.global_latent
+    not_first = 1.0 - data.is_first
+    if world.contrastive:
+        anchors = world.state_projection(global_latent).flatten(0, 1)
+        candidates = world.obs_projection(posterior.embed.flatten(-2)).flatten(0, 1)
+        contrastive, accuracy = info_nce(anchors, candidates, temperature)
+    else:
+        target = data.observations.float() * representation.encoder.scale
+        prediction = world.decoder(th.cat([posterior.hidden, posterior.local], dim=-1)).float()
+        contrastive = 0.5 * (prediction - target).pow(2).flatten(3).sum(-1).mean()
+        accuracy = th.zeros((), device=global_latent.device)
+    reward_error = 0.5 * (world.reward(global_latent).float() - data.rewards).pow(2).sum(-1)
+    reward = _masked_mean(reward_error, not_first)
+    continuation = F.binary_cross_entropy_with_logits(
+        world.continuation(global_latent).float().squeeze(-1), 1.0 - data.terminated
+    )
+    prior_mean, prior_std = world.prior(global_latent[:, :-1], prev_actions[:, 1:])
+    kl_terms = balanced_kl(
+        posterior.global_mean[:, 1:], posterior.global_std[:, 1:], prior_mean, prior_std, kl_balance, free_nats
+    )
+    kl = _masked_mean(kl_terms, not_first[:, 1:])
+    vae_kl = standard_normal_kl(posterior.global_mean, posterior.global_std).mean()
+    decoded = representation.decode_local(global_latent).float()
+    vae_rec = 0.5 * (decoded - posterior.local.detach()).pow(2).sum(-1).mean()
+    total = contrastive + reward + continuation + kl_scale * kl + vae_kl_scale * vae_kl + vae_rec
+    return CVBLoss(total, contrastive, accuracy, reward, continuation, kl, vae_kl, vae_rec)

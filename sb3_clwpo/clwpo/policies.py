@@ -1,0 +1,251 @@
+"""
+``CLWPOPolicy``: every network of CLWPO, so that ``model.policy`` alone is the complete, savable agent.
+
+Acting is decentralised (CTDE): agent ``i`` uses only its own observation, its own GRU state and its
+actor on its local latent ``s^i_t``. The recurrent state lives per flat env index and ``predict``
+follows sb3-contrib ``RecurrentPPO``'s ``(obs, state, episode_start, deterministic)`` convention; the
+state is the tuple ``(h, s, a)`` of numpy arrays ``(n_envs, H)``, ``(n_envs, Z)``, ``(n_envs, A)``.
+"""
+
+from typing import Any
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.policies import BasePolicy
+from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
+
+from sb3_clwpo.clwpo.world_model import AgentState, LatentWorld, RepresentationModel, _mlp
+from sb3_clwpo.common.distributions import ActionSample, CategoricalHead, make_action_head
+from sb3_clwpo.common.layers import AgentMLP
+from sb3_clwpo.common.precision import autocast
+from sb3_clwpo.common.soft_actor_critic import JointCritic
+
+NumpyState = tuple[np.ndarray, np.ndarray, np.ndarray]
+
+
+class CLWPOPolicy(BasePolicy):
+    """
+    Representation model, latent world, actors, teammate models, critics and value functions of CLWPO.
+
+    :param observation_space: One agent's observation space
+    :param action_space: One agent's action space (Discrete or 1-D Box)
+    :param lr_schedule: Learning rate schedule (actors, critics, values, teammate models)
+    :param n_agents: Number of agents (set by the algorithm from the env)
+    :param embed_dim: Encoder features per agent (f1)
+    :param hidden_dim: GRU size per agent (f2)
+    :param local_dim: Local latent size s^i (f3)
+    :param global_dim: Global latent size s (f4)
+    :param mlp_dim: Hidden size of the world-model MLPs
+    :param net_arch: Hidden sizes of actors, teammate models, critics and values
+    :param contrastive: InfoNCE state model (True) or pixel reconstruction (False, CLWPO-rec_obs)
+    :param share_agent_params: One set of per-agent weights for all agents
+    :param world_model_lr: Learning rate of the representation model and latent world
+    :param mixed_precision: Run network passes under bf16 autocast
+    :param optimizer_class: Optimizer class
+    :param optimizer_kwargs: Optimizer keyword arguments
+    """
+
+    encoder_type = "CnnPolicy"
+
+    def __init__(
+        self,
+        observation_space: spaces.Space,
+        action_space: spaces.Space,
+        lr_schedule: Schedule,
+        n_agents: int = 2,
+        embed_dim: int = 256,
+        hidden_dim: int = 128,
+        local_dim: int = 32,
+        global_dim: int = 64,
+        mlp_dim: int = 256,
+        net_arch: list[int] | None = None,
+        contrastive: bool = True,
+        share_agent_params: bool = False,
+        world_model_lr: float = 3e-4,
+        mixed_precision: bool = False,
+        optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
+        optimizer_kwargs: dict[str, Any] | None = None,
+    ) -> None:
+        super().__init__(
+            observation_space,
+            action_space,
+            optimizer_class=optimizer_class,
+            optimizer_kwargs=optimizer_kwargs,
+            squash_output=isinstance(action_space, spaces.Box),
+            normalize_images=False,
+        )
+        self.n_agents = n_agents
+        self.embed_dim, self.hidden_dim, self.local_dim, self.global_dim, self.mlp_dim = (
+            embed_dim, hidden_dim, local_dim, global_dim, mlp_dim,
+        )  # fmt: skip
+        self.net_arch = net_arch if net_arch is not None else [256, 256]
+        self.contrastive, self.share_agent_params = contrastive, share_agent_params
+        self.world_model_lr, self.mixed_precision = world_model_lr, mixed_precision
+        self.head = make_action_head(action_space)
+        self._build(lr_schedule)
+
+    def _build(self, lr_schedule: Schedule) -> None:
+        n, shared, action_dim = self.n_agents, self.share_agent_params, self.head.action_dim
+        self.representation = RepresentationModel(
+            self.encoder_type, self.observation_space, n, action_dim,
+            self.embed_dim, self.hidden_dim, self.local_dim, self.global_dim, self.mlp_dim, shared,
+        )  # fmt: skip
+        if self.mixed_precision:
+            # bf16 convolutions are fastest with channels_last weights on CPU (benchmarks/throughput.py).
+            self.representation.encoder.to(memory_format=th.channels_last)  # type: ignore[call-overload]
+        decoder_target = None if self.contrastive else self.observation_space
+        self.world = LatentWorld(
+            n, action_dim, self.global_dim, self.embed_dim, self.mlp_dim,
+            decoder_target=decoder_target, local_dim=self.local_dim, hidden_dim=self.hidden_dim,  # type: ignore[arg-type]
+        )  # fmt: skip
+        self.actor = AgentMLP(n, self.local_dim, self.net_arch, self.head.n_outputs, shared=shared)
+        # Agent i's model of teammate j is network i * n + j (Eq. 8-9); the diagonal ones are never trained or used.
+        self.teammates = AgentMLP(n * n, self.local_dim, self.net_arch, self.head.n_outputs)
+        n_q = self.head.n_actions if isinstance(self.head, CategoricalHead) else 1
+        # Shared twin critics over (s_t, teammates' actions, agent id), on the global latent.
+        self.critic = JointCritic(n, self.global_dim, action_dim, n_q, self.net_arch, 2, shared=True)
+        self.critic_target = JointCritic(n, self.global_dim, action_dim, n_q, self.net_arch, 2, shared=True)
+        self.critic_target.load_state_dict(self.critic.state_dict())
+        self.critic_target.requires_grad_(False)
+        # State values v_psi_i(s) of Eq. 12, one output per agent, with a slow target.
+        self.value = _mlp(self.global_dim, self.net_arch[0], n, layers=len(self.net_arch))
+        self.value_target = _mlp(self.global_dim, self.net_arch[0], n, layers=len(self.net_arch))
+        self.value_target.load_state_dict(self.value.state_dict())
+        self.value_target.requires_grad_(False)
+
+        def make(params: Any, lr: float) -> th.optim.Optimizer:
+            return self.optimizer_class(params, lr=lr, **self.optimizer_kwargs)  # type: ignore[call-arg]
+
+        lr = lr_schedule(1)
+        self.world_model_optimizer = make([*self.representation.parameters(), *self.world.parameters()], self.world_model_lr)
+        self.teammate_optimizer = make(self.teammates.parameters(), lr)
+        self.critic_optimizer = make(self.critic.parameters(), lr)
+        self.actor_optimizer = make(self.actor.parameters(), lr)
+        self.value_optimizer = make(self.value.parameters(), lr)
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        data = super()._get_constructor_parameters()
+        data.update(
+            n_agents=self.n_agents,
+            embed_dim=self.embed_dim,
+            hidden_dim=self.hidden_dim,
+            local_dim=self.local_dim,
+            global_dim=self.global_dim,
+            mlp_dim=self.mlp_dim,
+            net_arch=self.net_arch,
+            contrastive=self.contrastive,
+            share_agent_params=self.share_agent_params,
+            world_model_lr=self.world_model_lr,
+            mixed_precision=self.mixed_precision,
+        )
+        return data
+
+    # --- networks -----------------------------------------------------------------------------
+    def autocast(self) -> Any:
+        return autocast(self.device, self.mixed_precision)
+
+    def act(self, local_latent: th.Tensor, deterministic: bool = False) -> ActionSample:
+        """Each agent's action from its own local latent ``s^i`` only (decentralised execution)."""
+        with self.autocast():
+            params = self.actor(local_latent)
+        return self.head.sample(params, deterministic)
+
+    def teammate_params(self, latents: th.Tensor) -> th.Tensor:
+        """
+        Agent i's model of teammate j on ``latents[..., i, j, :]``: ``(..., n_i, n_j, Z) -> (..., n_i, n_j, k)``.
+
+        On real data every agent reads the same ``s^j`` (``local.unsqueeze(-3).expand(...)``); in imagination
+        row i holds the latents of agent i's own imagined trajectory.
+        """
+        n = self.n_agents
+        with self.autocast():
+            out = self.teammates(latents.flatten(-3, -2))
+        return out.float().unflatten(-2, (n, n))
+
+    def q_values(self, state: th.Tensor, actions: th.Tensor, own_actions: th.Tensor | None = None) -> list[th.Tensor]:
+        with self.autocast():
+            return [q.float() for q in self.critic(state, actions, own_actions)]
+
+    def target_q_values(self, state: th.Tensor, actions: th.Tensor, own_actions: th.Tensor | None = None) -> list[th.Tensor]:
+        with self.autocast():
+            return [q.float() for q in self.critic_target(state, actions, own_actions)]
+
+    # --- acting -------------------------------------------------------------------------------
+    def initial_numpy_state(self, n_envs: int) -> NumpyState:
+        return (
+            np.zeros((n_envs, self.hidden_dim), dtype=np.float32),
+            np.zeros((n_envs, self.local_dim), dtype=np.float32),
+            np.zeros((n_envs, self.head.action_dim), dtype=np.float32),
+        )
+
+    def predict(  # type: ignore[override]
+        self,
+        observation: np.ndarray,
+        state: NumpyState | None = None,
+        episode_start: np.ndarray | None = None,
+        deterministic: bool = False,
+    ) -> tuple[np.ndarray, NumpyState]:
+        """
+        One decentralised step for every flat env index.
+
+        :param observation: ``(n_envs, *obs_shape)``, ``n_envs`` a multiple of ``n_agents`` (flat order)
+        :param state: ``(h, s, a)`` from the previous call, or None at the start
+        :param episode_start: ``(n_envs,)`` 1 where an episode starts (the state is reset there)
+        :param deterministic: Greedy actions and mean latents
+        :return: actions ``(n_envs,)`` or ``(n_envs, act_dim)`` (unscaled for Box), and the next state
+        """
+        self.set_training_mode(False)
+        obs_tensor, _ = self.obs_to_tensor(observation)
+        assert isinstance(obs_tensor, th.Tensor)
+        n_envs, n = obs_tensor.shape[0], self.n_agents
+        if n_envs % n != 0:
+            raise ValueError(
+                f"predict got {n_envs} observations; it needs all agents of each env copy "
+                f"(a multiple of n_agents={n}, flat index copy * n_agents + agent)."
+            )
+        if state is None:
+            state = self.initial_numpy_state(n_envs)
+        keep = 1.0 - (np.zeros(n_envs) if episode_start is None else np.asarray(episode_start, dtype=np.float32))
+        with th.no_grad():
+            keep_t = th.as_tensor(keep, dtype=th.float32, device=self.device).view(-1, n, 1)
+            agent_state = AgentState(*(th.as_tensor(x, device=self.device).view(-1, n, x.shape[-1]) * keep_t for x in state))
+            with self.autocast():
+                embed = self.representation.encoder(obs_tensor.view(-1, n, *obs_tensor.shape[1:]))
+            hidden, _, _, latent = self.representation.local_step(embed.float(), agent_state, sample=not deterministic)
+            sample = self.act(latent, deterministic)
+        action = sample.action.reshape(n_envs, *sample.action.shape[2:]).cpu().numpy()
+        new_state: NumpyState = (
+            hidden.reshape(n_envs, -1).cpu().numpy(),
+            latent.reshape(n_envs, -1).cpu().numpy(),
+            self.head.encode(sample.action).reshape(n_envs, -1).cpu().numpy(),
+        )
+        if isinstance(self.action_space, spaces.Box):
+            action = self.unscale_action(action)
+        return action, new_state
+
+    def forward(self, obs: PyTorchObs, deterministic: bool = False) -> th.Tensor:
+        return self._predict(obs, deterministic)
+
+    def _predict(self, observation: PyTorchObs, deterministic: bool = False) -> th.Tensor:
+        """Stateless step (every index starts an episode); ``predict`` is the recurrent interface."""
+        assert isinstance(observation, th.Tensor)
+        actions, _ = self.predict(observation.cpu().numpy(), None, None, deterministic)
+        return th.as_tensor(actions)
+
+    def set_training_mode(self, mode: bool) -> None:
+        for module in (self.representation, self.world, self.actor, self.teammates, self.critic, self.value):
+            module.train(mode)
+        self.training = mode
+
+
+class CnnPolicy(CLWPOPolicy):
+    """CLWPO policy with CNN encoders (pixel frames or small grids)."""
+
+    encoder_type = "CnnPolicy"
+
+
+class MlpPolicy(CLWPOPolicy):
+    """CLWPO policy with MLP encoders (vector observations)."""
+
+    encoder_type = "MlpPolicy"

@@ -1,0 +1,197 @@
+"""CLWPO: module shapes, CVB composition, gradient routing, horizons, ablation flags, acting, bad input."""
+
+import numpy as np
+import pytest
+import torch as th
+
+from sb3_clwpo import CLWPO
+from sb3_clwpo.clwpo.cvb import standard_normal_kl
+from sb3_clwpo.clwpo.imagination import imagination_actor_loss, imagine
+from sb3_clwpo.clwpo.latent_world_loss import cvb_loss
+from sb3_clwpo.clwpo.teammate_models import teammate_loss
+from tests.conftest import TINY_CLWPO, tiny_env
+
+
+def tiny_model(**kwargs) -> CLWPO:
+    env = kwargs.pop("env", None) or tiny_env(continuous=kwargs.pop("continuous", False))
+    return CLWPO("CnnPolicy", env, **{**TINY_CLWPO, **kwargs})
+
+
+@pytest.fixture(scope="module")
+def trained() -> CLWPO:
+    model = tiny_model(seed=0)
+    model.learn(300)
+    return model
+
+
+def test_shapes_through_every_module(trained: CLWPO) -> None:
+    policy, n = trained.policy, trained.n_agents
+    data = trained.replay_buffer.sample(3, seq_len=4)
+    assert data.observations.shape == (3, 4, n, 1, 36, 36)
+    prev_actions = policy.head.encode(data.actions)
+    post = policy.representation.observe(data.observations, prev_actions, data.is_first)
+    sizes = TINY_CLWPO["policy_kwargs"]
+    assert post.embed.shape == (3, 4, n, sizes["embed_dim"])
+    assert post.hidden.shape == (3, 4, n, sizes["hidden_dim"])
+    assert post.local.shape == post.local_mean.shape == post.local_std.shape == (3, 4, n, sizes["local_dim"])
+    assert post.global_latent.shape == (3, 4, sizes["global_dim"])
+    assert bool((post.local_std > 0).all()) and bool((post.global_std > 0).all())
+    assert policy.representation.decode_local(post.global_latent).shape == (3, 4, n, sizes["local_dim"])
+    mean, std = policy.world.prior(post.global_latent[:, :-1], prev_actions[:, 1:])
+    assert mean.shape == std.shape == (3, 3, sizes["global_dim"])
+    assert policy.world.reward(post.global_latent).shape == (3, 4, n)
+    latents = post.local[:, 0].unsqueeze(-3).expand(-1, n, -1, -1)
+    assert policy.teammate_params(latents).shape == (3, n, n, 3)
+    imagination = imagine(policy, post.global_latent[:, 0], th.tensor([1, 2, 3, 2, 1]), 0.99, 0.95)
+    assert imagination.states.shape == (4, 3, n, sizes["global_dim"])
+    assert imagination.returns.shape == imagination.mask.shape == (3, 3, n)
+    np.testing.assert_array_equal(imagination.mask.sum(0)[0].numpy(), [1, 2, 3, 2, 1])
+
+
+def test_cvb_terms_match_their_definitions(trained: CLWPO) -> None:
+    policy = trained.policy
+    th.manual_seed(1)
+    data = trained.replay_buffer.sample(4, seq_len=5)
+    prev_actions = policy.head.encode(data.actions)
+    post = policy.representation.observe(data.observations, prev_actions, data.is_first)
+    loss = cvb_loss(policy.representation, policy.world, post, data, prev_actions, kl_scale=0.5, vae_kl_scale=0.25)
+    # Reward: 0.5 squared error summed over agents, on rows that are not episode starts.
+    error = 0.5 * ((policy.world.reward(post.global_latent) - data.rewards) ** 2).sum(-1)
+    mask = 1.0 - data.is_first
+    th.testing.assert_close(loss.reward, (error * mask).sum() / mask.sum())
+    th.testing.assert_close(loss.vae_kl, standard_normal_kl(post.global_mean, post.global_std).mean())
+    decoded = policy.representation.decode_local(post.global_latent)
+    th.testing.assert_close(loss.vae_rec, 0.5 * ((decoded - post.local) ** 2).sum(-1).mean())
+    expected = loss.contrastive + loss.reward + loss.continuation + 0.5 * loss.kl + 0.25 * loss.vae_kl + loss.vae_rec
+    th.testing.assert_close(loss.total, expected)
+    assert float(loss.kl.detach()) >= 1.0 - 1e-6  # free nats floor
+
+
+def _grads(module: th.nn.Module) -> bool:
+    return any(p.grad is not None and bool(p.grad.abs().sum() > 0) for p in module.parameters())
+
+
+def _zero(policy) -> None:
+    for p in policy.parameters():
+        p.grad = None
+
+
+def test_gradients_flow_where_the_paper_says(trained: CLWPO) -> None:
+    policy = trained.policy
+    data = trained.replay_buffer.sample(4, seq_len=5)
+    prev_actions = policy.head.encode(data.actions)
+    others = {"actor": policy.actor, "critic": policy.critic, "value": policy.value, "teammates": policy.teammates}
+
+    _zero(policy)
+    post = policy.representation.observe(data.observations, prev_actions, data.is_first)
+    cvb_loss(policy.representation, policy.world, post, data, prev_actions).total.backward()
+    assert _grads(policy.representation.encoder) and _grads(policy.world.transition) and _grads(policy.world.reward)
+    assert not any(_grads(module) for module in others.values())
+
+    _zero(policy)
+    local = post.local.detach()[:, :-1].flatten(0, 1)
+    teammate_loss(policy, local, data.actions[:, 1:].flatten(0, 1), th.ones(local.shape[0]))[0].backward()
+    assert _grads(policy.teammates)
+    assert not any(_grads(m) for m in (policy.actor, policy.critic, policy.value, policy.representation, policy.world))
+
+    _zero(policy)
+    imagination = imagine(policy, post.global_latent.detach().flatten(0, 1), th.full((5,), 3), 0.99, 0.95)
+    imagination_actor_loss(imagination, th.full((5,), 0.1)).backward()
+    assert _grads(policy.actor)
+    frozen = (policy.representation, policy.world, policy.teammates, policy.critic, policy.value, policy.value_target)
+    assert not any(_grads(module) for module in frozen)
+    _zero(policy)
+
+
+def test_one_representation_pass_per_update(trained: CLWPO) -> None:
+    calls = []
+    handle = trained.policy.representation.encoder.register_forward_hook(lambda *args: calls.append(1))
+    try:
+        trained.train(gradient_steps=2, batch_size=4)
+    finally:
+        handle.remove()
+    assert len(calls) == 2
+
+
+def test_rollout_lengths_fixed_and_adaptive() -> None:
+    fixed = tiny_model(rollout_length="fixed", rollout_k=3)
+    fixed.learn(200)
+    np.testing.assert_array_equal(fixed.rollout_horizons().numpy(), [3] * 5)
+    adaptive = tiny_model(rollout_k=4)
+    adaptive.teammate_error_tracker.update(th.tensor([[0.0, 0.1, 0.1, 0.1, 0.4]] * 5) * (1 - th.eye(5)) + th.eye(5) * 0.3)
+    horizons = adaptive.rollout_horizons()
+    assert horizons[0].item() == 1  # ceil(4 * 0.1 / 0.4)
+    assert bool((horizons >= 1).all()) and bool((horizons <= 4).all())
+    adaptive.learn(200)
+    assert "rollout_length/piston_0" in adaptive.logger.name_to_value
+
+
+def test_ablation_flags_change_what_they_should() -> None:
+    rec = tiny_model(contrastive=False)
+    assert hasattr(rec.policy.world, "decoder") and not hasattr(rec.policy.world, "state_projection")
+    rec.learn(200)
+    assert rec.logger.name_to_value["world_model/contrastive_accuracy"] == 0.0
+    image_only = tiny_model(model_free_weight=0.0)
+    image_only.learn(200)
+    values = image_only.logger.name_to_value
+    assert values["train/actor_loss"] == pytest.approx(values["train/imagination_loss"], rel=1e-5, abs=1e-6)
+    hpo = tiny_model(model_free_weight=1.0)
+    hpo.learn(200)
+    values = hpo.logger.name_to_value
+    assert values["train/actor_loss"] == pytest.approx(
+        values["train/masac_actor_loss"] + values["train/imagination_loss"], rel=1e-4, abs=1e-5
+    )
+
+
+@pytest.mark.parametrize("continuous", [False, True])
+def test_learn_and_log_every_cvb_term(continuous: bool) -> None:
+    model = tiny_model(continuous=continuous)
+    model.learn(250)
+    for key in ("contrastive", "reward", "kl", "vae_kl", "vae_rec", "continuation"):
+        assert np.isfinite(model.logger.name_to_value[f"world_model/{key}"])
+    for key in ("teammates/error_of_piston_1", "teammates/loss", "train/value_loss", "train/critic_loss"):
+        assert key in model.logger.name_to_value
+
+
+def test_acting_is_decentralised(trained: CLWPO) -> None:
+    env = tiny_env(n_envs=1)
+    obs = env.reset()
+    actions, state = trained.predict(obs, deterministic=True)
+    changed = obs.copy()
+    changed[3] = 255 - changed[3]  # agent 3's observation only
+    actions2, state2 = trained.predict(changed, deterministic=True)
+    keep = [0, 1, 2, 4]
+    np.testing.assert_array_equal(actions[keep], actions2[keep])
+    for a, b in zip(state, state2, strict=True):
+        np.testing.assert_allclose(a[keep], b[keep])
+    assert not np.allclose(state[1][3], state2[1][3])  # its local latent s^3 (h^3 depends on the past only)
+    # The GRU state is carried across steps and reset on episode start.
+    _, carried = trained.predict(obs, state=state, episode_start=np.zeros(5), deterministic=True)
+    _, restarted = trained.predict(obs, state=state, episode_start=np.ones(5), deterministic=True)
+    np.testing.assert_allclose(restarted[0], state[0], rtol=1e-5, atol=1e-6)
+    assert not np.allclose(carried[0], state[0])
+
+
+def test_same_seed_same_parameters() -> None:
+    params = []
+    for _ in range(2):
+        model = tiny_model(env=tiny_env(seed=2), seed=2)
+        model.learn(200)
+        params.append(th.cat([p.detach().flatten() for p in model.policy.parameters()]))
+    assert th.equal(params[0], params[1])
+
+
+def test_bad_arguments() -> None:
+    env = tiny_env()
+    with pytest.raises(ValueError, match="rollout_k"):
+        CLWPO("CnnPolicy", env, rollout_k=0)
+    with pytest.raises(ValueError, match="rollout_length"):
+        CLWPO("CnnPolicy", env, rollout_length="long")
+    with pytest.raises(ValueError, match="model_free_weight"):
+        CLWPO("CnnPolicy", env, model_free_weight=-1.0)
+    with pytest.raises(ValueError, match="model_free_weight"):
+        CLWPO("CnnPolicy", env, model_free_weight=float("nan"))
+    with pytest.raises(ValueError, match="longer than an episode"):
+        CLWPO("CnnPolicy", env, seq_len=17)  # max_cycles=15: 16 rows at most
+    with pytest.raises(ValueError, match='Use "CnnPolicy"'):
+        CLWPO("MlpPolicy", env)
