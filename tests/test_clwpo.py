@@ -185,6 +185,8 @@ def test_bad_arguments() -> None:
     env = tiny_env()
     with pytest.raises(ValueError, match="rollout_k"):
         CLWPO("CnnPolicy", env, rollout_k=0)
+    with pytest.raises(ValueError, match="imagination_batch_size"):
+        CLWPO("CnnPolicy", env, imagination_batch_size=0)
     with pytest.raises(ValueError, match="rollout_length"):
         CLWPO("CnnPolicy", env, rollout_length="long")
     with pytest.raises(ValueError, match="model_free_weight"):
@@ -195,3 +197,26 @@ def test_bad_arguments() -> None:
         CLWPO("CnnPolicy", env, seq_len=17)  # max_cycles=15: 16 rows at most
     with pytest.raises(ValueError, match='Use "CnnPolicy"'):
         CLWPO("MlpPolicy", env)
+
+
+def test_save_load_keeps_teammate_errors_and_horizons(trained: CLWPO, tmp_path) -> None:
+    trained.save(tmp_path / "clwpo")
+    loaded = CLWPO.load(tmp_path / "clwpo", env=tiny_env())
+    th.testing.assert_close(loaded.teammate_error_tracker.errors, trained.teammate_error_tracker.errors)
+    assert th.equal(loaded.rollout_horizons(), trained.rollout_horizons())
+    for name in ("world_model_optimizer", "teammate_optimizer", "value_optimizer"):
+        saved = getattr(trained.policy, name).state_dict()["state"]
+        assert len(saved) > 0
+        th.testing.assert_close(saved[0]["exp_avg"], getattr(loaded.policy, name).state_dict()["state"][0]["exp_avg"])
+    for key, value in trained.policy.value_target.state_dict().items():
+        th.testing.assert_close(value, loaded.policy.value_target.state_dict()[key])
+
+
+def test_mixed_precision_switch() -> None:
+    off = tiny_model(mixed_precision=False)
+    assert off.use_mixed_precision is False and off.policy.mixed_precision is False
+    off.learn(150)
+    auto = tiny_model(mixed_precision="auto")
+    assert auto.policy.mixed_precision == auto.use_mixed_precision
+    with pytest.raises(ValueError, match="mixed_precision"):
+        tiny_model(mixed_precision="fast")

@@ -68,6 +68,9 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
     :param gradient_steps: Gradient steps per rollout
     :param rollout_length: ``"adaptive"`` (Eq. 10, ``h_i = max(1, ceil(k min_j eps_ij / max_j eps_ij))``) or ``"fixed"`` (k)
     :param rollout_k: The initial rollout length ``k``
+    :param imagination_batch_size: Number of posterior states (of the ``B * T`` in a batch) that imagination
+        starts from, drawn at random each update; None: all of them. Imagination costs ``n`` trajectories
+        per start, so this bounds its share of an update on CPU
     :param model_free_weight: ``alpha_HPO``, weight of the MASAC actor loss in the HPO objective (0: CLWPO-image)
     :param contrastive: InfoNCE state model (True) or pixel reconstruction (False: CLWPO-rec_obs)
     :param kl_scale: Weight of the transition KL in the CVB
@@ -110,6 +113,7 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
         gradient_steps: int = 1,
         rollout_length: str = "adaptive",
         rollout_k: int = 5,
+        imagination_batch_size: int | None = 64,
         model_free_weight: float = 1.0,
         contrastive: bool = True,
         kl_scale: float = 1.0,
@@ -134,6 +138,8 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
             raise ValueError(f"rollout_length must be 'adaptive' (Eq. 10) or 'fixed', got {rollout_length!r}.")
         if not isinstance(rollout_k, int | np.integer) or rollout_k < 1:
             raise ValueError(f"rollout_k must be an int >= 1 (imagined steps), got {rollout_k!r}.")
+        if imagination_batch_size is not None and imagination_batch_size < 1:
+            raise ValueError(f"imagination_batch_size must be >= 1 or None, got {imagination_batch_size!r}.")
         if not (isinstance(model_free_weight, int | float) and np.isfinite(model_free_weight) and model_free_weight >= 0):
             raise ValueError(f"model_free_weight (alpha_HPO) must be a finite float >= 0, got {model_free_weight!r}.")
         policy_kwargs = {"contrastive": contrastive, "world_model_lr": world_model_learning_rate, **(policy_kwargs or {})}
@@ -163,6 +169,7 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
         )
         self.value_tau, self.lam = value_tau, lam
         self.rollout_length, self.rollout_k, self.model_free_weight = rollout_length, int(rollout_k), float(model_free_weight)
+        self.imagination_batch_size = imagination_batch_size
         self.kl_scale, self.vae_kl_scale, self.free_nats, self.error_decay = kl_scale, vae_kl_scale, free_nats, error_decay
         self.ent_coef, self.target_entropy = ent_coef, target_entropy
         if _init_setup_model:
@@ -175,7 +182,10 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
         self.log_ent_coef, self.ent_coef_optimizer = make_temperatures(
             self.ent_coef, self.n_agents, self.device, self.lr_schedule(1)
         )
-        self.teammate_error_tracker = TeammateErrorTracker(self.n_agents, self.error_decay)
+        # On load, SB3 restores the saved tracker into __dict__ before calling _setup_model: keep it.
+        tracker = getattr(self, "teammate_error_tracker", None)
+        if not isinstance(tracker, TeammateErrorTracker) or tracker.n_agents != self.n_agents:
+            self.teammate_error_tracker = TeammateErrorTracker(self.n_agents, self.error_decay)
 
     def _create_aliases(self) -> None:
         self.actor = self.policy.actor
@@ -289,7 +299,10 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
         sample = policy.act(local_t)
         masac_terms, entropy = soft_actor_loss(head, policy.q_values, state, actions, sample, ent_coef)
         masac_actor_loss = (masac_terms * valid).sum() / valid.sum().clamp(min=1.0)
-        imagination = imagine(policy, global_latent.flatten(0, 1), horizons, self.gamma, self.lam)
+        starts = global_latent.flatten(0, 1)
+        if self.imagination_batch_size is not None and self.imagination_batch_size < starts.shape[0]:
+            starts = starts[th.randperm(starts.shape[0], device=starts.device)[: self.imagination_batch_size]]
+        imagination = imagine(policy, starts, horizons, self.gamma, self.lam)
         imagination_loss = imagination_actor_loss(imagination, ent_coef)
         actor_loss = self.model_free_weight * masac_actor_loss + imagination_loss
         self._step(policy.actor_optimizer, actor_loss, "train/actor_loss")

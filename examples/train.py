@@ -1,7 +1,10 @@
 """
-Train MASAC on a task for a number of team episodes and log every episode.
+Train MASAC or CLWPO on a task for a number of team episodes and log every episode.
 
-    python examples/train_masac.py --task pistonball_5 --episodes 300 --seed 0 --out benchmarks/results/masac_pistonball_5
+    python examples/train.py --algo masac --task pistonball_5 --episodes 300 --seed 0 --out runs/masac
+    python examples/train.py --algo clwpo --task pistonball_5 --episodes 300 --seed 0 --out runs/clwpo
+
+Both algorithms see the same env (copies, frame stack, image size, seeds) and use their own defaults otherwise.
 
 Writes into ``--out``: ``config.json`` (every setting and the command), ``episodes.csv`` (episode,
 steps, team_return, env_steps, wall_seconds), ``evaluations.npz`` (deterministic team evaluations on a
@@ -17,19 +20,20 @@ import time
 import numpy as np
 from stable_baselines3.common.callbacks import CallbackList
 
-from sb3_clwpo import MASAC, TeamEvalCallback, make_vec_env
+from sb3_clwpo import CLWPO, MASAC, TeamEvalCallback, make_vec_env
 from sb3_clwpo.common.callbacks import StopTrainingOnTeamEpisodes, TeamEpisodeLogger
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--algo", default="masac", choices=["masac", "clwpo"])
     parser.add_argument("--task", default="pistonball_5")
     parser.add_argument("--episodes", type=int, default=300)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--n-envs", type=int, default=4, help="env copies")
     parser.add_argument("--frame-stack", type=int, default=2)
     parser.add_argument("--image-size", type=int, default=64)
-    parser.add_argument("--batch-size", type=int, default=128)
+    parser.add_argument("--batch-size", type=int, default=None, help="default: the algorithm's")
     parser.add_argument("--buffer-size", type=int, default=50_000)
     parser.add_argument("--learning-starts", type=int, default=5_000, help="agent-steps of random actions")
     parser.add_argument("--eval-freq", type=int, default=2_000, help="env steps (all copies) between evaluations")
@@ -43,27 +47,22 @@ def main() -> None:
     env_kwargs = {"image_size": args.image_size, "frame_stack": args.frame_stack}
     env = make_vec_env(args.task, n_envs=args.n_envs, seed=args.seed, **env_kwargs)
     eval_env = make_vec_env(args.task, n_envs=1, seed=args.seed + 10_000, **env_kwargs)
-    model = MASAC(
+    algo_class = {"masac": MASAC, "clwpo": CLWPO}[args.algo]
+    batch_size = args.batch_size or {"masac": 128, "clwpo": 16}[args.algo]
+    model = algo_class(
         "CnnPolicy",
         env,
-        batch_size=args.batch_size,
+        batch_size=batch_size,
         buffer_size=args.buffer_size,
         learning_starts=args.learning_starts,
         seed=args.seed,
         verbose=0,
     )
-    config["algo_params"] = {
-        key: repr(getattr(model, key))
-        for key in (
-            "learning_rate",
-            "gamma",
-            "tau",
-            "ent_coef",
-            "target_entropy_value",
-            "use_mixed_precision",
-            "policy_kwargs",
-        )
-    }
+    keys = ["learning_rate", "batch_size", "gamma", "tau", "ent_coef", "target_entropy_value", "train_freq"]
+    keys += ["use_mixed_precision", "policy_kwargs"]
+    if args.algo == "clwpo":
+        keys += ["seq_len", "rollout_length", "rollout_k", "model_free_weight", "imagination_batch_size", "lam", "value_tau"]
+    config["algo_params"] = {key: repr(getattr(model, key)) for key in keys}
     with open(os.path.join(args.out, "config.json"), "w") as file:
         json.dump(config, file, indent=2)
     callbacks = CallbackList(
