@@ -22,9 +22,11 @@ import numpy as np
 import supersuit as ss
 import torch as th
 from stable_baselines3 import PPO
+from stable_baselines3.common.logger import configure
+from stable_baselines3.common.utils import set_random_seed
 from stable_baselines3.common.vec_env import VecMonitor
 
-from sb3_clwpo import MASAC, make_vec_env
+from sb3_clwpo import CLWPO, MASAC, make_vec_env
 from sb3_clwpo.common.envs import TASKS
 
 TASK = "pistonball_5"
@@ -53,9 +55,8 @@ def measure_learn(model: Any, warmup: int, measure: int) -> float:
     return (model.num_timesteps - start_steps) / (time.perf_counter() - start)
 
 
-def time_updates(model: Any, n_updates: int, mixed_precision: bool) -> float:
-    """Median seconds of one ``train`` gradient step with mixed precision on or off."""
-    model.policy.mixed_precision = mixed_precision
+def time_updates(model: Any, n_updates: int) -> float:
+    """Median seconds of one ``train`` gradient step."""
     model.train(gradient_steps=2, batch_size=model.batch_size)  # warm-up (allocations, oneDNN kernels)
     times = []
     for _ in range(n_updates):
@@ -65,22 +66,46 @@ def time_updates(model: Any, n_updates: int, mixed_precision: bool) -> float:
     return float(np.median(times))
 
 
-def build_off_policy(algo_class: type, **kwargs: Any) -> Callable[[argparse.Namespace], Any]:
-    def build(args: argparse.Namespace) -> Any:
+def build_off_policy(algo_class: type, **kwargs: Any) -> Callable[..., Any]:
+    def build(args: argparse.Namespace, **overrides: Any) -> Any:
         env = make_vec_env(TASK, n_envs=args.n_envs, seed=0, frame_stack=args.frame_stack, image_size=args.image_size)
-        return algo_class("CnnPolicy", env, learning_starts=args.learning_starts, seed=0, **kwargs)
+        return algo_class("CnnPolicy", env, learning_starts=args.learning_starts, seed=0, **{**kwargs, **overrides})
 
     return build
 
 
+def fp32_twin(build: Callable[..., Any], model: Any, args: argparse.Namespace) -> Any:
+    """The same model (weights and replay buffer) with mixed precision off, to time updates in fp32."""
+    twin = build(args, mixed_precision=False)
+    twin.policy.load_state_dict(model.policy.state_dict())
+    twin.replay_buffer = model.replay_buffer
+    twin.num_timesteps = model.num_timesteps
+    twin.set_logger(configure(None, []))  # train() outside learn() needs a logger
+    return twin
+
+
+def profile_update(model: Any, path: str) -> None:
+    """Write where one update spends its time (torch profiler, sorted by total CPU time)."""
+    from torch.profiler import ProfilerActivity, profile
+
+    with profile(activities=[ProfilerActivity.CPU]) as prof:
+        model.train(gradient_steps=1, batch_size=model.batch_size)
+    with open(path, "w") as file:
+        file.write(f"One {type(model).__name__} update (batch {model.batch_size}), torch.profiler, CPU\n")
+        file.write(prof.key_averages().table(sort_by="cpu_time_total", row_limit=30))
+
+
 def build_ppo(args: argparse.Namespace) -> Any:
     env = ppo_env(args.n_envs, args.frame_stack, args.image_size, seed=0)
-    # SuperSuit's pistonball tutorial settings, scaled to a 2-core machine.
-    return PPO("CnnPolicy", env, n_steps=128, batch_size=256, n_epochs=4, learning_rate=2.5e-4, seed=0)
+    # SuperSuit's pistonball tutorial settings, scaled to a 2-core machine. No `seed=`: SuperSuit's SB3 wrapper
+    # cannot be seeded (the env was seeded through its inner env above); torch and numpy are seeded here.
+    set_random_seed(0)
+    return PPO("CnnPolicy", env, n_steps=128, batch_size=256, n_epochs=4, learning_rate=2.5e-4)
 
 
-ALGOS: dict[str, Callable[[argparse.Namespace], Any]] = {
+ALGOS: dict[str, Callable[..., Any]] = {
     "masac": build_off_policy(MASAC),
+    "clwpo": build_off_policy(CLWPO),
     "ppo": build_ppo,
 }
 
@@ -95,16 +120,17 @@ def main() -> None:
     parser.add_argument("--measure-steps", type=int, default=4_000, help="agent-steps timed for off-policy algorithms")
     parser.add_argument("--ppo-rollouts", type=int, default=3, help="PPO rollouts timed (n_steps x envs each)")
     parser.add_argument("--n-updates", type=int, default=20, help="updates timed per precision setting")
+    parser.add_argument("--profile-dir", default=None, help="write a profile of one update of each off-policy algorithm here")
     args = parser.parse_args()
 
-    lines = [
+    header = [
         f"$ python {' '.join(sys.argv)}",
         f"machine: {platform.processor() or platform.machine()}, {th.get_num_threads()} torch threads, torch {th.__version__}",
         f"task {TASK}, {args.n_envs} copies x 5 agents, {args.image_size}px gray, frame_stack {args.frame_stack}",
         "",
         f"{'algo':<8} {'agent-steps/s':>14} {'s/update bf16':>14} {'s/update fp32':>14} {'fp32/bf16':>10}",
     ]
-    print("\n".join(lines), flush=True)
+    print("\n".join(header), flush=True)
     speeds: dict[str, float] = {}
     for name in args.algos:
         th.manual_seed(0)
@@ -115,18 +141,20 @@ def main() -> None:
             row = f"{name:<8} {speeds[name]:>14.1f} {'-':>14} {'-':>14} {'-':>10}"
         else:
             speeds[name] = measure_learn(model, args.learning_starts + 200, args.measure_steps)
-            bf16 = time_updates(model, args.n_updates, True) if model.use_mixed_precision else float("nan")
-            fp32 = time_updates(model, args.n_updates, False)
+            bf16 = time_updates(model, args.n_updates) if model.use_mixed_precision else float("nan")
+            fp32 = time_updates(fp32_twin(ALGOS[name], model, args), args.n_updates)
+            if args.profile_dir is not None:
+                profile_update(model, f"{args.profile_dir}/{name}_update_profile.txt")
             row = f"{name:<8} {speeds[name]:>14.1f} {bf16:>14.3f} {fp32:>14.3f} {fp32 / bf16:>10.2f}"
         print(row, flush=True)
-        lines.append(row)
         model.get_env().close()
     if "ppo" in speeds:
-        lines.append("")
-        for name, speed in speeds.items():
-            if name != "ppo":
-                lines.append(f"{name} / ppo env steps per second: {speed / speeds['ppo']:.2f}")
-        print("\n".join(lines[-(len(speeds) - 1) :]))
+        ratios = [
+            f"{name} / ppo env steps per second: {speed / speeds['ppo']:.2f}"
+            for name, speed in speeds.items()
+            if name != "ppo"
+        ]
+        print("\n" + "\n".join(ratios))
 
 
 if __name__ == "__main__":
