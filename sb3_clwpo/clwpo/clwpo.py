@@ -1,6 +1,6 @@
 """CLWPO: Contrastive Latent World for Policy Optimization (multi-agent, pixel-based, model-based)."""
 
-from typing import Any, ClassVar, TypeVar
+from typing import Any, ClassVar
 
 import numpy as np
 import torch as th
@@ -8,7 +8,7 @@ from gymnasium import spaces
 from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.noise import ActionNoise
 from stable_baselines3.common.policies import BasePolicy
-from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
+from stable_baselines3.common.type_aliases import GymEnv, Schedule
 from stable_baselines3.common.utils import polyak_update
 
 from sb3_clwpo.clwpo.adaptive_horizon import TeammateErrorTracker, adaptive_rollout_length, fixed_rollout_length
@@ -25,8 +25,6 @@ from sb3_clwpo.common.soft_actor_critic import (
     temperature_loss,
 )
 from sb3_clwpo.common.type_aliases import MultiAgentSequenceSamples
-
-SelfCLWPO = TypeVar("SelfCLWPO", bound="CLWPO")
 
 
 class CLWPO(MultiAgentOffPolicyAlgorithm):
@@ -187,11 +185,6 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
         if not isinstance(tracker, TeammateErrorTracker) or tracker.n_agents != self.n_agents:
             self.teammate_error_tracker = TeammateErrorTracker(self.n_agents, self.error_decay)
 
-    def _create_aliases(self) -> None:
-        self.actor = self.policy.actor
-        self.critic = self.policy.critic
-        self.critic_target = self.policy.critic_target
-
     def rollout_horizons(self) -> th.Tensor:
         """The current ``h_i`` of every agent (Eq. 10, or ``k`` when fixed)."""
         if self.rollout_length == "fixed":
@@ -224,32 +217,15 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
         return action, buffer_action
 
     # --- training -----------------------------------------------------------------------------
-    def train(self, gradient_steps: int, batch_size: int = 16) -> None:
-        if not self._buffer_ready(self.seq_len):
-            return
-        self.policy.set_training_mode(True)
+    def _scheduled_optimizers(self) -> list[th.optim.Optimizer]:
+        # The world model keeps its own constant learning rate (world_model_learning_rate).
         policy = self.policy
         optimizers = [policy.teammate_optimizer, policy.critic_optimizer, policy.actor_optimizer, policy.value_optimizer]
-        if self.ent_coef_optimizer is not None:
-            optimizers.append(self.ent_coef_optimizer)
-        self._update_learning_rate(optimizers)
-        logs: dict[str, list[float]] = {}
-        for _ in range(gradient_steps):
-            data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env, seq_len=self.seq_len)
-            for key, value in self._update(data).items():
-                logs.setdefault(key, []).append(value)
-            self._n_updates += 1
-            polyak_update(self.critic.parameters(), self.critic_target.parameters(), self.tau)
-            polyak_update(policy.value.parameters(), policy.value_target.parameters(), self.value_tau)
-        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
-        for key, values in logs.items():
-            self.logger.record(key, float(np.mean(values)))
+        return optimizers if self.ent_coef_optimizer is None else [*optimizers, self.ent_coef_optimizer]
 
-    def _step(self, optimizer: th.optim.Optimizer, loss: th.Tensor, name: str) -> None:
-        self._check_finite({name: loss})
-        optimizer.zero_grad()
-        loss.backward()
-        optimizer.step()
+    def _update_targets(self) -> None:
+        polyak_update(self.critic.parameters(), self.critic_target.parameters(), self.tau)
+        polyak_update(self.policy.value.parameters(), self.policy.value_target.parameters(), self.value_tau)
 
     def _update(self, data: MultiAgentSequenceSamples) -> dict[str, float]:
         policy, head, n = self.policy, self.policy.head, self.n_agents
@@ -335,27 +311,6 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
             logs[f"rollout_length/{agent}"] = float(horizons[idx])
             logs[f"teammates/error_of_{agent}"] = float((errors[:, idx] * off_diagonal[:, idx]).sum() / max(n - 1, 1))
         return logs
-
-    def learn(
-        self: SelfCLWPO,
-        total_timesteps: int,
-        callback: MaybeCallback = None,
-        log_interval: int = 4,
-        tb_log_name: str = "CLWPO",
-        reset_num_timesteps: bool = True,
-        progress_bar: bool = False,
-    ) -> SelfCLWPO:
-        return super().learn(
-            total_timesteps=total_timesteps,
-            callback=callback,
-            log_interval=log_interval,
-            tb_log_name=tb_log_name,
-            reset_num_timesteps=reset_num_timesteps,
-            progress_bar=progress_bar,
-        )
-
-    def _excluded_save_params(self) -> list[str]:
-        return [*super()._excluded_save_params(), "actor", "critic", "critic_target"]
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
         state_dicts = [

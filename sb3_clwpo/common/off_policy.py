@@ -29,10 +29,12 @@ from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, RolloutReturn, TrainFreq
 from stable_baselines3.common.utils import should_collect_more_steps
 from stable_baselines3.common.vec_env import VecEnv
+from torch import nn
 
 from sb3_clwpo.common.buffers import MultiAgentSequenceReplayBuffer
 from sb3_clwpo.common.envs import MultiAgentLayout, MultiAgentVecEnv, check_multi_agent_env
 from sb3_clwpo.common.precision import resolve_mixed_precision
+from sb3_clwpo.common.type_aliases import MultiAgentSequenceSamples
 
 SelfMultiAgentOffPolicyAlgorithm = TypeVar("SelfMultiAgentOffPolicyAlgorithm", bound="MultiAgentOffPolicyAlgorithm")
 
@@ -66,6 +68,9 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
 
     env: VecEnv | None
     replay_buffer: MultiAgentSequenceReplayBuffer  # type: ignore[assignment]
+    actor: nn.Module
+    critic: nn.Module
+    critic_target: nn.Module
 
     def __init__(
         self,
@@ -180,9 +185,25 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
             self._last_episode_starts = np.ones((self.n_envs,), dtype=bool)
         return total_timesteps, learn_callback
 
-    def learn(self: SelfMultiAgentOffPolicyAlgorithm, *args: Any, **kwargs: Any) -> SelfMultiAgentOffPolicyAlgorithm:
+    def learn(
+        self: SelfMultiAgentOffPolicyAlgorithm,
+        total_timesteps: int,
+        callback: MaybeCallback = None,
+        log_interval: int = 4,
+        tb_log_name: str | None = None,
+        reset_num_timesteps: bool = True,
+        progress_bar: bool = False,
+    ) -> SelfMultiAgentOffPolicyAlgorithm:
+        """SB3's ``learn``; ``log_interval`` counts team episodes and ``tb_log_name`` defaults to the class name."""
         try:
-            return super().learn(*args, **kwargs)
+            return super().learn(
+                total_timesteps=total_timesteps,
+                callback=callback,
+                log_interval=log_interval,
+                tb_log_name=tb_log_name or type(self).__name__,
+                reset_num_timesteps=reset_num_timesteps,
+                progress_bar=progress_bar,
+            )
         except KeyboardInterrupt:
             # Close the progress bar and callbacks; the networks and buffer are left intact so the
             # caller can still `model.save(...)` what was learned so far.
@@ -250,6 +271,48 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
         callback.on_rollout_end()
         return RolloutReturn(n_steps * env.num_envs, n_episodes, continue_training=True)
 
+    # --- training -----------------------------------------------------------------------------
+    def train(self, gradient_steps: int, batch_size: int = 64) -> None:
+        """``gradient_steps`` updates on ``(batch_size, seq_len)`` windows; subclasses define ``_update``."""
+        if not self._buffer_ready(self.seq_len):
+            return
+        self.policy.set_training_mode(True)
+        self._update_learning_rate(self._scheduled_optimizers())
+        logs: dict[str, list[float]] = {}
+        for _ in range(gradient_steps):
+            data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env, seq_len=self.seq_len)
+            for key, value in self._update(data).items():
+                logs.setdefault(key, []).append(value)
+            self._n_updates += 1
+            self._update_targets()
+        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
+        for key, values in logs.items():
+            self.logger.record(key, float(np.mean(values)))
+
+    def _update(self, data: MultiAgentSequenceSamples) -> dict[str, float]:
+        """One gradient step on a window batch; returns the values to log (full logger keys)."""
+        raise NotImplementedError
+
+    def _scheduled_optimizers(self) -> list[th.optim.Optimizer]:
+        """The optimizers whose learning rate follows ``learning_rate`` (a schedule or a constant)."""
+        raise NotImplementedError
+
+    def _update_targets(self) -> None:
+        """Soft target updates after each gradient step."""
+        raise NotImplementedError
+
+    def _step(self, optimizer: th.optim.Optimizer, loss: th.Tensor, name: str) -> None:
+        """Check ``loss``, then one optimizer step on it."""
+        self._check_finite({name: loss})
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+
+    # The soft actor-critic algorithms' policies all have actor / critic / critic_target.
+    def _create_aliases(self) -> None:
+        policy: Any = self.policy
+        self.actor, self.critic, self.critic_target = policy.actor, policy.critic, policy.critic_target
+
     # --- helpers for subclasses ---------------------------------------------------------------
     def _buffer_ready(self, seq_len: int) -> bool:
         """
@@ -263,7 +326,7 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
         return False
 
     def _excluded_save_params(self) -> list[str]:
-        return [*super()._excluded_save_params(), "_last_state", "_learn_callback"]
+        return [*super()._excluded_save_params(), "_last_state", "_learn_callback", "actor", "critic", "critic_target"]
 
     @staticmethod
     def _check_finite(losses: dict[str, th.Tensor]) -> None:

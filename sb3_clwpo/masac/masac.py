@@ -1,12 +1,11 @@
 """MASAC: multi-agent soft actor-critic from pixels, the baseline of the CLWPO paper (Eq. 2-5)."""
 
-from typing import Any, ClassVar, TypeVar
+from typing import Any, ClassVar
 
-import numpy as np
 import torch as th
 from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.policies import BasePolicy
-from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
+from stable_baselines3.common.type_aliases import GymEnv, Schedule
 from stable_baselines3.common.utils import polyak_update
 
 from sb3_clwpo.common.off_policy import MultiAgentOffPolicyAlgorithm
@@ -19,8 +18,6 @@ from sb3_clwpo.common.soft_actor_critic import (
 )
 from sb3_clwpo.common.type_aliases import MultiAgentSequenceSamples
 from sb3_clwpo.masac.policies import CnnPolicy, MASACPolicy, MlpPolicy
-
-SelfMASAC = TypeVar("SelfMASAC", bound="MASAC")
 
 
 class MASAC(MultiAgentOffPolicyAlgorithm):
@@ -131,30 +128,13 @@ class MASAC(MultiAgentOffPolicyAlgorithm):
             self.ent_coef, self.n_agents, self.device, self.lr_schedule(1)
         )
 
-    def _create_aliases(self) -> None:
-        self.actor = self.policy.actor
-        self.critic = self.policy.critic
-        self.critic_target = self.policy.critic_target
-
-    def train(self, gradient_steps: int, batch_size: int = 64) -> None:
-        if not self._buffer_ready(2):
-            return
-        self.policy.set_training_mode(True)
+    def _scheduled_optimizers(self) -> list[th.optim.Optimizer]:
         optimizers = [self.policy.actor_optimizer, self.policy.critic_optimizer]
-        if self.ent_coef_optimizer is not None:
-            optimizers.append(self.ent_coef_optimizer)
-        self._update_learning_rate(optimizers)
-        logs: dict[str, list[float]] = {}
-        for _ in range(gradient_steps):
-            data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env, seq_len=2)
-            for key, value in self._update(data).items():
-                logs.setdefault(key, []).append(value)
-            self._n_updates += 1
-            if self._n_updates % self.target_update_interval == 0:
-                polyak_update(self.critic.parameters(), self.critic_target.parameters(), self.tau)
-        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
-        for key, values in logs.items():
-            self.logger.record(f"train/{key}", float(np.mean(values)))
+        return optimizers if self.ent_coef_optimizer is None else [*optimizers, self.ent_coef_optimizer]
+
+    def _update_targets(self) -> None:
+        if self._n_updates % self.target_update_interval == 0:
+            polyak_update(self.critic.parameters(), self.critic_target.parameters(), self.tau)
 
     def _update(self, data: MultiAgentSequenceSamples) -> dict[str, float]:
         """One gradient step of critics (Eq. 3-4), actors (Eq. 2) and temperatures (Eq. 5)."""
@@ -173,58 +153,29 @@ class MASAC(MultiAgentOffPolicyAlgorithm):
             head, policy.q_values, policy.target_q_values, state, next_state, actions, rewards,
             data.terminated[:, 1], valid, next_sample, ent_coef, self.gamma,
         )  # fmt: skip
-        self._check_finite({"critic_loss": critic_loss})
-        policy.critic_optimizer.zero_grad()
-        critic_loss.backward()
-        policy.critic_optimizer.step()
+        self._step(policy.critic_optimizer, critic_loss, "critic_loss")
 
         # Actors on detached features (the encoder learns from the critic), against the updated critics.
         sample = policy.act(features[:, 0].detach())
         actor_terms, entropy = soft_actor_loss(head, policy.q_values, state.detach(), actions, sample, ent_coef)
         actor_loss = actor_terms.mean()
-        self._check_finite({"actor_loss": actor_loss})
-        policy.actor_optimizer.zero_grad()
-        actor_loss.backward()
-        policy.actor_optimizer.step()
+        self._step(policy.actor_optimizer, actor_loss, "actor_loss")
 
         ent_coef_loss = temperature_loss(self.log_ent_coef, entropy, self.target_entropy_value)
         if self.ent_coef_optimizer is not None:
-            self.ent_coef_optimizer.zero_grad()
-            ent_coef_loss.backward()
-            self.ent_coef_optimizer.step()
+            self._step(self.ent_coef_optimizer, ent_coef_loss, "ent_coef_loss")
 
         logs = {
-            "critic_loss": critic_loss.item(),
-            "actor_loss": actor_loss.item(),
-            "ent_coef_loss": ent_coef_loss.item(),
-            "ent_coef": float(ent_coef.mean()),
-            "entropy": float(entropy.detach().mean()),
-            "q_value": float(q_value),
+            "train/critic_loss": critic_loss.item(),
+            "train/actor_loss": actor_loss.item(),
+            "train/ent_coef_loss": ent_coef_loss.item(),
+            "train/ent_coef": float(ent_coef.mean()),
+            "train/entropy": float(entropy.detach().mean()),
+            "train/q_value": float(q_value),
         }
         for idx, agent in enumerate(self.env_layout.agent_ids if self.env_layout else []):
-            logs[f"ent_coef/{agent}"] = float(ent_coef[idx])
+            logs[f"train/ent_coef/{agent}"] = float(ent_coef[idx])
         return logs
-
-    def learn(
-        self: SelfMASAC,
-        total_timesteps: int,
-        callback: MaybeCallback = None,
-        log_interval: int = 4,
-        tb_log_name: str = "MASAC",
-        reset_num_timesteps: bool = True,
-        progress_bar: bool = False,
-    ) -> SelfMASAC:
-        return super().learn(
-            total_timesteps=total_timesteps,
-            callback=callback,
-            log_interval=log_interval,
-            tb_log_name=tb_log_name,
-            reset_num_timesteps=reset_num_timesteps,
-            progress_bar=progress_bar,
-        )
-
-    def _excluded_save_params(self) -> list[str]:
-        return [*super()._excluded_save_params(), "actor", "critic", "critic_target"]
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
         state_dicts = ["policy", "policy.actor_optimizer", "policy.critic_optimizer"]
