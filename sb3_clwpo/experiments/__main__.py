@@ -1,0 +1,154 @@
+"""
+Command line of the experiments: ``python -m sb3_clwpo.experiments {train,sweep,table,plot} ...``.
+
+    python -m sb3_clwpo.experiments train --algo clwpo --task pistonball_5 --seed 0 --episodes 1000
+    python -m sb3_clwpo.experiments train --algo masac --task pistonball_5 --hyperparams learning_starts:2000 n_envs:2
+    python -m sb3_clwpo.experiments sweep cpu --log-folder logs/cpu
+    python -m sb3_clwpo.experiments table --log-folder logs/cpu --at 100,300
+    python -m sb3_clwpo.experiments plot --log-folder logs/cpu
+
+Each subcommand imports what it needs when it runs, so ``--help`` stays fast.
+"""
+
+import argparse
+import sys
+from collections.abc import Sequence
+
+from sb3_clwpo.experiments.paper import TARGET_WINDOW
+from sb3_clwpo.experiments.registry import ALGOS
+
+DEFAULT_OUT = "benchmarks/results"
+
+
+def parse_marks(text: str) -> list[int]:
+    """``"1000,2000"``, ``"1K,2K"`` or ``"250,500"`` -> episode marks."""
+    marks = []
+    for item in text.split(","):
+        item = item.strip().lower()
+        try:
+            marks.append(int(float(item[:-1]) * 1000) if item.endswith("k") else int(item))
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"bad episode mark {item!r} in {text!r}") from None
+    return marks
+
+
+def parse_target(text: str) -> tuple[str, float]:
+    """``"pistonball_5:25"`` -> ``("pistonball_5", 25.0)``."""
+    task, sep, value = text.partition(":")
+    try:
+        if not (sep and task):
+            raise ValueError(text)
+        return task, float(value)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"target {text!r} is not of the form task:steps") from None
+
+
+def _train(args: argparse.Namespace) -> int:
+    from sb3_clwpo.experiments.train import train
+
+    train(
+        args.algo,
+        args.task,
+        seed=args.seed,
+        episodes=args.episodes,
+        hyperparams=args.hyperparams,
+        log_folder=args.log_folder,
+        progress_bar=args.progress_bar,
+        overwrite=args.overwrite,
+        verbose=args.verbose,
+    )
+    return 0
+
+
+def _sweep(args: argparse.Namespace) -> int:
+    from sb3_clwpo.experiments.sweep import LocalBackend, load_sweep, run_sweep
+
+    results = run_sweep(load_sweep(args.sweep), args.log_folder, LocalBackend(args.jobs), dry_run=args.dry_run)
+    return int(any(result.returncode != 0 for result in results))
+
+
+def _table(args: argparse.Namespace) -> int:
+    from sb3_clwpo.experiments.table import make_tables
+
+    targets = dict(args.target or [])
+    text = make_tables(args.log_folder, args.out, args.at, targets, args.window, args.reps, args.algos, args.tasks)
+    print(text)
+    return 0
+
+
+def _plot(args: argparse.Namespace) -> int:
+    from sb3_clwpo.experiments.plot import make_plots
+
+    for path in make_plots(args.log_folder, args.out, args.smooth, args.algos, args.tasks):
+        print(f"wrote {path}")
+    return 0
+
+
+def make_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="python -m sb3_clwpo.experiments", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    commands = parser.add_subparsers(dest="command", required=True)
+
+    train = commands.add_parser("train", help="train one run into <log-folder>/<algo>/<task>/seed_<seed>/")
+    train.add_argument("--algo", required=True, choices=list(ALGOS))
+    train.add_argument(
+        "--task", default="pistonball_5", help="cooperative_pong, pistonball_5, pistonball_6, pistonball, pursuit"
+    )
+    train.add_argument("--seed", type=int, default=0)
+    train.add_argument("--episodes", type=int, default=1000, help="team episodes to train for")
+    train.add_argument(
+        "--hyperparams",
+        nargs="+",
+        default=[],
+        metavar="KEY:VALUE",
+        help="overrides of hyperparams/<algo>.yml, values in YAML (env keys such as n_envs or max_cycles go to the env)",
+    )
+    train.add_argument("--log-folder", default="logs")
+    train.add_argument("--progress-bar", action=argparse.BooleanOptionalAction, default=None, help="default: on in a terminal")
+    train.add_argument("--overwrite", action="store_true", help="train again even if the run is finished")
+    train.add_argument("--verbose", type=int, default=0, help="SB3 verbosity")
+    train.set_defaults(handler=_train)
+
+    sweep = commands.add_parser("sweep", help="run algorithms x tasks x seeds from a sweep file; finished runs are skipped")
+    sweep.add_argument("sweep", help="a protocol name (paper, cpu) or the path of a sweep file")
+    sweep.add_argument("--log-folder", default="logs")
+    sweep.add_argument("--jobs", type=int, default=1, help="runs at once on this machine")
+    sweep.add_argument("--dry-run", action="store_true", help="print the commands that would run")
+    sweep.set_defaults(handler=_sweep)
+
+    table = commands.add_parser("table", help="Table 1, IQM and time-to-target from run folders (Markdown and CSV)")
+    table.add_argument("--log-folder", nargs="+", default=["logs"])
+    table.add_argument("--at", type=parse_marks, default=[1000, 2000], help="episode marks, e.g. 1K,2K or 250,500")
+    table.add_argument("--out", default=DEFAULT_OUT)
+    table.add_argument("--target", type=parse_target, nargs="+", metavar="TASK:STEPS", help="time-to-target thresholds")
+    table.add_argument("--window", type=int, default=TARGET_WINDOW, help="episodes averaged for time-to-target")
+    table.add_argument("--reps", type=int, default=2_000, help="bootstrap replications of the IQM intervals")
+    table.add_argument("--algos", nargs="+")
+    table.add_argument("--tasks", nargs="+")
+    table.set_defaults(handler=_table)
+
+    plot = commands.add_parser("plot", help="Fig. 2 (team return vs episodes) and Fig. 5 ablation panels as PNG")
+    plot.add_argument("--log-folder", nargs="+", default=["logs"])
+    plot.add_argument("--out", default=DEFAULT_OUT)
+    plot.add_argument("--smooth", type=int, default=50, help="episodes of the trailing mean of each run's returns")
+    plot.add_argument("--algos", nargs="+")
+    plot.add_argument("--tasks", nargs="+")
+    plot.set_defaults(handler=_plot)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = make_parser()
+    args = parser.parse_args(argv)
+    if args.command == "train":
+        # Errors inside a training keep their traceback.
+        return args.handler(args)
+    try:
+        return args.handler(args)
+    except (ValueError, FileNotFoundError) as error:
+        parser.exit(2, f"error: {error}\n")
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,34 @@
+# CLWPO hyperparameters: a `default` entry and one entry per task, merged over the default.
+# `env` goes to sb3_clwpo.make_vec_env (copies, frame stack, image size, PettingZoo kwargs),
+# `eval` to TeamEvalCallback, every other key to CLWPO(...). Unlisted keys keep CLWPO's defaults
+# (seq_len 16, adaptive rollouts, contrastive representation, model_free_weight 1).
+# The pistonball_5 settings are those of examples/train.py.
+default:
+  policy: CnnPolicy
+  batch_size: 16  # sequences of seq_len steps
+  buffer_size: 50000
+  learning_starts: 5000
+  env:
+    n_envs: 4
+    frame_stack: 2
+    image_size: 64
+  eval:
+    eval_freq: 2000  # callback calls, i.e. steps of the vectorised env (all copies at once)
+    n_eval_episodes: 4
+
+# The paper's settings: 125 cycles on pistonball, PettingZoo's time limits elsewhere.
+pistonball_5:
+  env:
+    max_cycles: 125
+pistonball_6:
+  env:
+    max_cycles: 125
+pistonball:
+  env:
+    max_cycles: 125
+cooperative_pong:
+  env:
+    max_cycles: 900
+pursuit:
+  env:
+    max_cycles: 500

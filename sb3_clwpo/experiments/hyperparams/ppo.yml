@@ -1,0 +1,34 @@
+# SB3 PPO with parameter sharing (one CnnPolicy over all agents, SuperSuit's pipeline): the outside
+# reference. `env` goes to the SuperSuit pipeline (same image pipeline as the package's algorithms),
+# `eval` to TeamEvalCallback, every other key to stable_baselines3.PPO(...).
+# Algorithm settings: the RL Baselines3 Zoo's Atari PPO (also used by benchmarks/throughput.py for
+# n_steps, batch_size, n_epochs and learning_rate). Image tasks only: pursuit's 7x7x3 grid is not an image.
+default:
+  policy: CnnPolicy
+  n_steps: 128
+  batch_size: 256
+  n_epochs: 4
+  learning_rate: 2.5e-4
+  clip_range: 0.1
+  ent_coef: 0.01
+  vf_coef: 0.5
+  env:
+    n_envs: 4
+    frame_stack: 2
+    image_size: 64
+  eval:
+    eval_freq: 2000  # callback calls, i.e. steps of the vectorised env (all copies at once)
+    n_eval_episodes: 4
+
+pistonball_5:
+  env:
+    max_cycles: 125
+pistonball_6:
+  env:
+    max_cycles: 125
+pistonball:
+  env:
+    max_cycles: 125
+cooperative_pong:
+  env:
+    max_cycles: 900

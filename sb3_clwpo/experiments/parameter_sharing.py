@@ -1,0 +1,185 @@
+"""
+SB3 single-agent algorithms with parameter sharing on SuperSuit's pipeline: the outside reference (``ppo``).
+
+The env is the one SB3 users build for PettingZoo: ``color_reduction_v0`` / ``resize_v1`` / ``dtype_v0`` /
+``frame_stack_v1`` -> ``pettingzoo_env_to_vec_env_v1`` -> ``concat_vec_envs_v1(base_class="stable_baselines3")``
+-> ``VecMonitor``. One policy acts for every agent; the flat index is ``copy * n_agents + agent``, as in
+``MultiAgentVecEnv``, and the observations are the same frames as ``make_vec_env``'s with the same
+settings, so ``TeamEvalCallback`` can evaluate the model on a ``MultiAgentVecEnv``.
+
+Two pieces are added, and nothing else changes:
+
+- ``SeededSuperSuitVecEnv``: SuperSuit's SB3 wrapper has no ``seed`` (``PPO(seed=...)`` raises
+  ``AttributeError``) and resets without one; this wrapper passes the seed to the next reset;
+- ``SharedPolicyEpisodeLogger``: ``VecMonitor`` reports one episode per agent, so this callback rebuilds
+  team episodes from the step's ``rewards`` and ``dones`` and writes the CSV of ``TeamEpisodeLogger``.
+"""
+
+import csv
+import os
+import time
+from typing import Any
+
+import numpy as np
+import supersuit as ss
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper, VecMonitor
+from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvObs, VecEnvStepReturn
+
+from sb3_clwpo.common.callbacks import EPISODE_LOG_FIELDS
+from sb3_clwpo.common.envs import TASKS
+
+
+class SeededSuperSuitVecEnv(VecEnvWrapper):
+    """
+    SuperSuit's SB3 vec env with a working ``seed``: the seed is kept and given to the next ``reset``,
+    where copy ``c`` gets ``seed + c`` (SuperSuit's ``ConcatVecEnv`` does that with a seeded reset).
+
+    :param venv: The ``SB3VecEnvWrapper`` returned by ``concat_vec_envs_v1(..., base_class="stable_baselines3")``
+    """
+
+    def __init__(self, venv: VecEnv) -> None:
+        super().__init__(venv)
+        self._next_seed: int | None = None
+
+    def seed(self, seed: int | None = None) -> list[int | None]:
+        self._next_seed = seed
+        return [None if seed is None else seed + index for index in range(self.num_envs)]
+
+    def reset(self) -> VecEnvObs:
+        if self._next_seed is None:
+            return self.venv.reset()
+        # The gymnasium-level ConcatVecEnv below SuperSuit's SB3 wrapper takes the seed.
+        inner: Any = self.venv
+        obs, infos = inner.venv.reset(seed=self._next_seed)
+        self._next_seed = None
+        self.reset_infos = list(infos)
+        return obs
+
+    def step_wait(self) -> VecEnvStepReturn:
+        return self.venv.step_wait()
+
+    def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
+        # SuperSuit's wrapper asks its gymnasium vector env for `render_mode`, which does not answer
+        # (SB3 then warns on every wrapper); the wrapper holds the value itself.
+        if attr_name == "render_mode":
+            return [self.venv.render_mode for _ in self._get_indices(indices)]
+        return self.venv.get_attr(attr_name, indices)
+
+
+def make_parameter_sharing_env(
+    task: str,
+    n_envs: int = 1,
+    seed: int | None = None,
+    image_size: int = 64,
+    grayscale: bool = True,
+    frame_stack: int = 1,
+    **env_kwargs: Any,
+) -> tuple[VecEnv, int]:
+    """
+    ``n_envs`` copies of an image task on SuperSuit's parameter-sharing pipeline (see the module docstring).
+
+    :param task: A task name of ``sb3_clwpo.common.envs.TASKS`` with image observations
+    :param n_envs: Number of copies of the multi-agent env
+    :param seed: Seed of the first reset (copy ``c`` gets ``seed + c``)
+    :param image_size: Side of the square frames
+    :param grayscale: Reduce RGB frames to one channel
+    :param frame_stack: Number of stacked frames
+    :param env_kwargs: PettingZoo env kwargs (``max_cycles``, ...)
+    :return: The vec env and the number of agents per copy
+    """
+    if task not in TASKS:
+        raise ValueError(f"Unknown task {task!r}. Known tasks: {sorted(TASKS)}.")
+    env = TASKS[task](**env_kwargs)
+    space = env.observation_space(env.possible_agents[0])
+    if not (space.dtype == np.uint8 and len(space.shape) == 3 and min(space.shape[:2]) >= 36):
+        raise ValueError(
+            f"Task {task!r} has {space} observations; the parameter-sharing reference uses SB3's CnnPolicy "
+            "and is set up for the pixel tasks (pistonball*, cooperative_pong)."
+        )
+    if grayscale and space.shape[-1] == 3:
+        env = ss.color_reduction_v0(env, "full")
+    env = ss.resize_v1(env, image_size, image_size)
+    env = ss.dtype_v0(env, np.uint8)
+    # Gray frames are (H, W); SB3's CnnPolicy needs a channel axis, which a 1-frame stack adds.
+    if frame_stack > 1 or len(env.observation_space(env.possible_agents[0]).shape) == 2:
+        env = ss.frame_stack_v1(env, frame_stack)
+    n_agents = len(env.possible_agents)
+    venv = ss.pettingzoo_env_to_vec_env_v1(env)
+    venv = ss.concat_vec_envs_v1(venv, n_envs, num_cpus=0, base_class="stable_baselines3")
+    seeded = SeededSuperSuitVecEnv(venv)
+    if seed is not None:
+        seeded.seed(seed)
+    return VecMonitor(seeded), n_agents
+
+
+class SharedPolicyEpisodeLogger(BaseCallback):
+    """
+    Team episodes of a parameter-sharing run: one CSV row per finished copy, with the columns of
+    ``TeamEpisodeLogger`` (``team_return`` is the mean over agents of their returns), and a stop after
+    ``max_episodes`` of them.
+
+    It reads the step's ``rewards`` and ``dones`` from the algorithm's locals (before SB3 adds the
+    bootstrap value of truncated episodes to ``rewards``) and sums them per flat index
+    ``copy * n_agents + agent``. SuperSuit ends and resets all agents of a copy together, so a copy's
+    episode ends when its agents are done.
+
+    :param path: CSV file to write (its folder is created)
+    :param n_agents: Agents per copy
+    :param max_episodes: Stop training after this many team episodes (None: never)
+    :param verbose: Verbosity
+    """
+
+    def __init__(self, path: str, n_agents: int, max_episodes: int | None = None, verbose: int = 0) -> None:
+        super().__init__(verbose)
+        if max_episodes is not None and max_episodes < 1:
+            raise ValueError(f"max_episodes must be >= 1 or None, got {max_episodes}.")
+        self.path = path
+        self.n_agents = n_agents
+        self.max_episodes = max_episodes
+        self.n_episodes = 0
+        self._returns = np.zeros((0, n_agents))
+        self._lengths = np.zeros(0, dtype=np.int64)
+        self._file: Any = None
+        self._writer: Any = None
+        self._t_start = 0.0
+
+    def _init_callback(self) -> None:
+        n_envs = self.training_env.num_envs
+        if n_envs % self.n_agents != 0:
+            raise ValueError(f"The training env has {n_envs} envs, not a multiple of n_agents={self.n_agents}.")
+        self._returns = np.zeros((n_envs // self.n_agents, self.n_agents))
+        self._lengths = np.zeros(n_envs // self.n_agents, dtype=np.int64)
+
+    def _on_training_start(self) -> None:
+        os.makedirs(os.path.dirname(os.path.abspath(self.path)), exist_ok=True)
+        new_file = not os.path.exists(self.path) or os.path.getsize(self.path) == 0
+        self._file = open(self.path, "a", newline="")  # noqa: SIM115 - kept open until training ends
+        self._writer = csv.writer(self._file)
+        if new_file:
+            self._writer.writerow(EPISODE_LOG_FIELDS)
+        self._t_start = time.time() - self._t_start
+
+    def _on_step(self) -> bool:
+        n_copies = len(self._lengths)
+        self._returns += np.asarray(self.locals["rewards"], dtype=np.float64).reshape(n_copies, self.n_agents)
+        self._lengths += 1
+        dones = np.asarray(self.locals["dones"], dtype=bool).reshape(n_copies, self.n_agents)
+        for copy in np.flatnonzero(dones.all(axis=1)):
+            self.n_episodes += 1
+            wall = time.time() - self._t_start
+            team_return = float(self._returns[copy].mean())
+            self._writer.writerow(
+                [self.n_episodes, int(self._lengths[copy]), f"{team_return:.6g}", self.num_timesteps, f"{wall:.2f}"]
+            )
+            self._file.flush()
+            self._returns[copy] = 0.0
+            self._lengths[copy] = 0
+        return self.max_episodes is None or self.n_episodes < self.max_episodes
+
+    def _on_training_end(self) -> None:
+        if self._file is not None:
+            self._file.close()
+            self._file = None
+        # Keep the elapsed time so that a resumed learn() continues the wall-clock column.
+        self._t_start = time.time() - self._t_start

@@ -1,0 +1,144 @@
+"""
+``plot``: Fig. 2 (average team return vs training episodes) and Fig. 5-style ablation panels, as PNG.
+
+Each run's ``team_return`` is smoothed with a trailing mean over ``smooth`` episodes (fewer at the
+start); at each episode, the curve is the mean over the seeds that have that episode, and the band
+the standard error (sample std with ``ddof=1`` over sqrt(seeds); none with a single seed). One panel
+per task.
+
+- ``fig2_returns.png``: the algorithms that are not ablations;
+- ``fig5_ablations.png``: on each task with ablation runs, each ablated algorithm and its ablations
+  (registry entries with ``ablation_of``). Without ablation runs it is not written.
+"""
+
+from collections import defaultdict
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import NamedTuple
+
+import numpy as np
+from matplotlib.figure import Figure
+
+from sb3_clwpo.experiments.paper import task_label, task_sort_key
+from sb3_clwpo.experiments.registry import ALGOS, algo_sort_key, label
+from sb3_clwpo.experiments.runs import find_runs
+
+DEFAULT_SMOOTH = 50
+
+
+class Curve(NamedTuple):
+    """Mean and standard error over seeds at each episode (1-based), and how many seeds each has."""
+
+    episodes: np.ndarray
+    mean: np.ndarray
+    sem: np.ndarray
+    n_seeds: np.ndarray
+
+
+def trailing_mean(values: np.ndarray, window: int) -> np.ndarray:
+    """Mean of the last ``window`` values at each index (of all values so far, before ``window``)."""
+    sums = np.cumsum(np.concatenate([[0.0], np.asarray(values, dtype=np.float64)]))
+    index = np.arange(1, len(values) + 1)
+    start = np.maximum(index - window, 0)
+    return (sums[index] - sums[start]) / (index - start)
+
+
+def aggregate(per_seed: Sequence[np.ndarray]) -> Curve:
+    """Mean and standard error over seeds, episode by episode, over the seeds that reached each episode."""
+    length = max(len(values) for values in per_seed)
+    matrix = np.full((len(per_seed), length), np.nan)
+    for row, values in enumerate(per_seed):
+        matrix[row, : len(values)] = values
+    n_seeds = np.sum(~np.isnan(matrix), axis=0)
+    mean = np.nanmean(matrix, axis=0)
+    sem = np.zeros(length)
+    several = n_seeds > 1
+    sem[several] = np.nanstd(matrix[:, several], axis=0, ddof=1) / np.sqrt(n_seeds[several])
+    return Curve(np.arange(1, length + 1), mean, sem, n_seeds)
+
+
+def load_curves(log_folders: Sequence[str | Path], smooth: int = DEFAULT_SMOOTH) -> dict[str, dict[str, Curve]]:
+    """``{task: {algo: Curve}}`` of the smoothed team returns of every run under ``log_folders``."""
+    returns: dict[tuple[str, str], list[np.ndarray]] = defaultdict(list)
+    for run in find_runs(log_folders):
+        team_return = run.episodes().team_return
+        if len(team_return):
+            returns[(run.task, run.algo)].append(trailing_mean(team_return, smooth))
+    curves: dict[str, dict[str, Curve]] = defaultdict(dict)
+    for (task, algo), per_seed in returns.items():
+        curves[task][algo] = aggregate(per_seed)
+    return curves
+
+
+def plot_panels(curves: Mapping[str, Mapping[str, Curve]], path: str | Path, title: str, smooth: int) -> Path:
+    """One panel per task (paper order), one line and standard-error band per algorithm; saved as PNG."""
+    tasks = sorted(curves, key=task_sort_key)
+    figure = Figure(figsize=(4.2 * len(tasks), 3.4), layout="constrained")
+    axes = figure.subplots(1, len(tasks), squeeze=False)[0]
+    for ax, task in zip(axes, tasks, strict=True):
+        for algo in sorted(curves[task], key=algo_sort_key):
+            curve = curves[task][algo]
+            seeds = int(curve.n_seeds.max())
+            (line,) = ax.plot(curve.episodes, curve.mean, label=f"{label(algo)} ({seeds} seed{'s' * (seeds > 1)})")
+            ax.fill_between(curve.episodes, curve.mean - curve.sem, curve.mean + curve.sem, color=line.get_color(), alpha=0.25)
+        ax.set_title(task_label(task))
+        ax.set_xlabel("Training episodes")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize="small")
+    axes[0].set_ylabel(f"Average team return ({smooth}-episode mean)")
+    figure.suptitle(title)
+    figure.savefig(path, dpi=120)
+    return Path(path)
+
+
+def make_plots(
+    log_folders: Sequence[str | Path],
+    out: str | Path = "benchmarks/results",
+    smooth: int = DEFAULT_SMOOTH,
+    algos: Sequence[str] | None = None,
+    tasks: Sequence[str] | None = None,
+) -> list[Path]:
+    """
+    Write ``fig2_returns.png`` and, when ablation runs exist, ``fig5_ablations.png`` into ``out``.
+
+    :param log_folders: Roots of run folders
+    :param out: Output folder (created)
+    :param smooth: Episodes of the trailing mean applied to each run's returns
+    :param algos: Only these algorithms (None: all found)
+    :param tasks: Only these tasks (None: all found)
+    :return: The files written
+    """
+    if smooth < 1:
+        raise ValueError(f"smooth must be >= 1, got {smooth}.")
+    curves = {
+        task: {algo: curve for algo, curve in by_algo.items() if algos is None or algo in algos}
+        for task, by_algo in load_curves(log_folders, smooth).items()
+        if tasks is None or task in tasks
+    }
+    curves = {task: by_algo for task, by_algo in curves.items() if by_algo}
+    if not curves:
+        raise ValueError(f"No run folders with episodes under {[str(folder) for folder in log_folders]}.")
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+
+    def ablation_of(algo: str) -> str | None:
+        spec = ALGOS.get(algo)
+        return spec.ablation_of if spec is not None else None
+
+    written = []
+    main = {task: {a: c for a, c in by_algo.items() if ablation_of(a) is None} for task, by_algo in curves.items()}
+    main = {task: by_algo for task, by_algo in main.items() if by_algo}
+    if main:
+        written.append(plot_panels(main, out / "fig2_returns.png", "Average team return vs training episodes", smooth))
+    ablations = {}
+    for task, by_algo in curves.items():
+        bases = {ablation_of(algo) for algo in by_algo} - {None}
+        if bases:
+            ablations[task] = {a: c for a, c in by_algo.items() if a in bases or ablation_of(a) in bases}
+    if ablations:
+        written.append(
+            plot_panels(ablations, out / "fig5_ablations.png", "Ablations: team return vs training episodes", smooth)
+        )
+    else:
+        print("No ablation runs (registry entries with ablation_of) found: fig5_ablations.png not written.")
+    return written

@@ -1,0 +1,215 @@
+"""
+``sweep``: algorithms x tasks x seeds from a sweep file, run through a ``Backend``.
+
+A sweep file (``protocols/<name>.yml``, or any path) is YAML::
+
+    episodes: 300            # team episodes per run
+    seeds: [0, 1, 2]         # a list, or a count n meaning 0..n-1
+    hyperparams: {}          # overrides for every run (as ``train --hyperparams``)
+    groups:                  # optional: several algos x tasks blocks, each may override the keys above
+      - algos: [clwpo, masac]
+        tasks: [pistonball_5]
+
+Without ``groups`` the file itself is the one group (it then needs ``algos`` and ``tasks``). Jobs run
+seed by seed (every algorithm and task on seed 0 first), so a sweep stopped half-way has comparable runs.
+
+Resumable: a run whose folder has its ``done`` marker is skipped; any other run is given to the backend,
+and ``train`` deletes a folder left by a run that was cut off and starts it from scratch.
+
+Backends implement ``Backend.run(jobs, log_folder)``. ``LocalBackend`` runs ``train`` subprocesses on
+this machine, one at a time by default (the 2-core machines cannot run two trainings without slowing
+both); a cluster backend would submit the same commands (``Job.command``) to a scheduler.
+"""
+
+import os
+import shlex
+import subprocess
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Protocol
+
+import yaml
+
+from sb3_clwpo.common.envs import TASKS
+from sb3_clwpo.experiments import runs
+from sb3_clwpo.experiments.config import deep_merge
+from sb3_clwpo.experiments.registry import ALGOS
+
+PROTOCOLS_DIR = Path(__file__).parent / "protocols"
+_SETTINGS = {"episodes", "seeds", "hyperparams"}
+_GROUP_KEYS = _SETTINGS | {"algos", "tasks"}
+
+
+@dataclass(frozen=True)
+class Job:
+    """One run of a sweep."""
+
+    algo: str
+    task: str
+    seed: int
+    episodes: int
+    hyperparams: Mapping[str, Any] = field(default_factory=dict)
+
+    def path(self, log_folder: str | Path) -> Path:
+        return runs.run_dir(log_folder, self.algo, self.task, self.seed)
+
+    def command(self, log_folder: str | Path) -> list[str]:
+        """The ``train`` command of this run (progress bar off: the backend's output is a log)."""
+        command = runs.train_command(self.algo, self.task, self.seed, self.episodes, log_folder, self.hyperparams)
+        return [*command, "--no-progress-bar"]
+
+
+@dataclass(frozen=True)
+class JobResult:
+    """How a job ended: its exit status (0: finished) and seconds it took."""
+
+    job: Job
+    returncode: int
+    seconds: float
+
+
+class Backend(Protocol):
+    """Runs jobs to their end and reports each one's exit status."""
+
+    def run(self, jobs: Sequence[Job], log_folder: Path) -> list[JobResult]: ...
+
+
+class LocalBackend:
+    """
+    Run jobs as ``train`` subprocesses on this machine, ``max_parallel`` at a time, in order.
+
+    A ``KeyboardInterrupt`` stops the running jobs (their folders stay without ``done``, so the next
+    sweep restarts them) and is raised again.
+
+    :param max_parallel: Jobs running at once
+    :param env: Environment variables set for the jobs, over this process's (e.g. ``OMP_NUM_THREADS``)
+    :param poll_seconds: How often running jobs are checked when several run at once
+    """
+
+    def __init__(self, max_parallel: int = 1, env: Mapping[str, str] | None = None, poll_seconds: float = 1.0) -> None:
+        if max_parallel < 1:
+            raise ValueError(f"max_parallel must be >= 1, got {max_parallel}.")
+        self.max_parallel = max_parallel
+        self.env = {**os.environ, **(env or {})}
+        self.poll_seconds = poll_seconds
+
+    def run(self, jobs: Sequence[Job], log_folder: Path) -> list[JobResult]:
+        pending = list(jobs)
+        running: list[tuple[Job, subprocess.Popen, float]] = []
+        results: list[JobResult] = []
+        try:
+            while pending or running:
+                while pending and len(running) < self.max_parallel:
+                    job = pending.pop(0)
+                    print(
+                        f"[sweep] {len(results) + len(running) + 1}/{len(jobs)}: {shlex.join(job.command(log_folder))}",
+                        flush=True,
+                    )
+                    running.append((job, subprocess.Popen(job.command(log_folder), env=self.env), time.time()))
+                for entry in list(running):
+                    job, process, start = entry
+                    # One job at a time: wait for it; several: poll them all.
+                    returncode = process.wait() if self.max_parallel == 1 else process.poll()
+                    if returncode is not None:
+                        running.remove(entry)
+                        results.append(JobResult(job, returncode, time.time() - start))
+                if running:
+                    time.sleep(self.poll_seconds)
+        except KeyboardInterrupt:
+            for _, process, _ in running:
+                process.terminate()
+            for _, process, _ in running:
+                process.wait()
+            raise
+        return results
+
+
+def find_sweep_file(name: str | Path) -> Path:
+    """A protocol name (``paper``, ``cpu``: ``protocols/<name>.yml``) or the path of a sweep file."""
+    path = Path(name)
+    if path.is_file():
+        return path
+    protocol = PROTOCOLS_DIR / f"{name}.yml"
+    if protocol.is_file():
+        return protocol
+    known = sorted(file.stem for file in PROTOCOLS_DIR.glob("*.yml"))
+    raise FileNotFoundError(f"No sweep file {str(name)!r} and no protocol of that name (protocols: {', '.join(known)}).")
+
+
+def _seeds(value: Any) -> list[int]:
+    if isinstance(value, int) and not isinstance(value, bool):
+        return list(range(value))
+    if isinstance(value, list) and all(isinstance(seed, int) for seed in value):
+        return value
+    raise ValueError(f"seeds must be a count or a list of ints, got {value!r}.")
+
+
+def load_sweep(name: str | Path) -> list[Job]:
+    """The jobs of a sweep file (see the module docstring), validated against the registry and the tasks."""
+    path = find_sweep_file(name)
+    with open(path) as file:
+        spec = yaml.safe_load(file) or {}
+    unknown = set(spec) - _GROUP_KEYS - {"groups"}
+    if unknown:
+        raise ValueError(f"{path}: unknown keys {sorted(unknown)} (allowed: {sorted(_GROUP_KEYS | {'groups'})}).")
+    defaults = {key: spec[key] for key in _SETTINGS if key in spec}
+    groups = spec.get("groups") or [{key: spec[key] for key in ("algos", "tasks") if key in spec}]
+    ordered: dict[tuple[str, str, int], tuple[tuple[int, int, int, int], Job]] = {}
+    for group_index, group in enumerate(groups):
+        unknown = set(group) - _GROUP_KEYS
+        missing = {"algos", "tasks"} - set(group)
+        if unknown or missing:
+            raise ValueError(f"{path}, group {group_index}: unknown keys {sorted(unknown)}, missing {sorted(missing)}.")
+        settings = {**defaults, **group}
+        settings["hyperparams"] = deep_merge(defaults.get("hyperparams") or {}, group.get("hyperparams") or {})
+        if "episodes" not in settings:
+            raise ValueError(f"{path}, group {group_index}: no `episodes`.")
+        bad_algos = [algo for algo in group["algos"] if algo not in ALGOS]
+        bad_tasks = [task for task in group["tasks"] if task not in TASKS]
+        if bad_algos or bad_tasks:
+            raise ValueError(
+                f"{path}, group {group_index}: unknown algorithms {bad_algos} (registered: {list(ALGOS)}) "
+                f"or tasks {bad_tasks} (known: {sorted(TASKS)})."
+            )
+        for seed_index, seed in enumerate(_seeds(settings.get("seeds", 1))):
+            for task_index, task in enumerate(group["tasks"]):
+                for algo_index, algo in enumerate(group["algos"]):
+                    job = Job(algo, task, seed, int(settings["episodes"]), settings["hyperparams"])
+                    key = (algo, task, seed)
+                    if key in ordered and ordered[key][1] != job:
+                        raise ValueError(f"{path}: {algo} on {task} seed {seed} appears twice with different settings.")
+                    ordered.setdefault(key, ((seed_index, group_index, task_index, algo_index), job))
+    return [job for _, job in sorted(ordered.values(), key=lambda entry: entry[0])]
+
+
+def run_sweep(
+    jobs: Sequence[Job], log_folder: str | Path = "logs", backend: Backend | None = None, dry_run: bool = False
+) -> list[JobResult]:
+    """
+    Run the jobs that are not finished; return their results (empty for a dry run).
+
+    :param jobs: The sweep's jobs
+    :param log_folder: Root of the run folders
+    :param backend: Where jobs run (default: ``LocalBackend()``, one at a time)
+    :param dry_run: Only print what would run
+    """
+    log_folder = Path(log_folder)
+    todo = [job for job in jobs if not runs.is_finished(job.path(log_folder))]
+    restarts = sum(1 for job in todo if job.path(log_folder).exists())
+    print(
+        f"[sweep] {len(jobs)} runs: {len(jobs) - len(todo)} finished (skipped), {len(todo)} to run "
+        f"({restarts} cut off, restarting from scratch).",
+        flush=True,
+    )
+    if dry_run:
+        for job in todo:
+            print(shlex.join(job.command(log_folder)))
+        return []
+    results = (backend or LocalBackend()).run(todo, log_folder)
+    failed = [result for result in results if result.returncode != 0]
+    print(f"[sweep] {len(results) - len(failed)} runs finished, {len(failed)} failed.", flush=True)
+    for result in failed:
+        print(f"[sweep] failed (exit {result.returncode}): {shlex.join(result.job.command(log_folder))}", flush=True)
+    return results

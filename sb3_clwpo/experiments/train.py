@@ -1,0 +1,208 @@
+"""
+``train``: one run of an algorithm on a task for a number of team episodes, into its own run folder.
+
+The run folder and its files are described in ``sb3_clwpo.experiments.runs``. A run whose folder has a
+``done`` marker is not run again (unless ``overwrite``); a folder without it is a run that was cut off,
+and it is deleted and the run restarts from scratch (models and replay buffers are not checkpointed,
+so there is nothing sound to resume from).
+
+Training stops after ``episodes`` team episodes (with several env copies, copies finishing on the same
+step can add a few more); the timestep budget given to ``learn`` is never reached.
+"""
+
+import importlib.util
+import inspect
+import platform
+import shlex
+import shutil
+import sys
+import time
+import warnings
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import stable_baselines3
+import torch as th
+import yaml
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList
+from stable_baselines3.common.logger import configure
+from stable_baselines3.common.vec_env import VecEnv
+
+import sb3_clwpo
+from sb3_clwpo.common.callbacks import StopTrainingOnTeamEpisodes, TeamEpisodeLogger
+from sb3_clwpo.common.envs import TASKS, make_vec_env
+from sb3_clwpo.common.evaluation import TeamEvalCallback, evaluate_team_policy
+from sb3_clwpo.experiments import runs
+from sb3_clwpo.experiments.config import parse_overrides, resolve_hyperparams, split_hyperparams
+from sb3_clwpo.experiments.parameter_sharing import SharedPolicyEpisodeLogger, make_parameter_sharing_env
+from sb3_clwpo.experiments.progress import EpisodeProgressBar
+from sb3_clwpo.experiments.registry import AlgoSpec, get_spec
+
+# ``learn`` needs a timestep budget; the episode callback ends training long before this one.
+UNREACHABLE_TIMESTEPS = 10**12
+# The evaluation env is seeded apart from the training copies (as in examples/train.py).
+EVAL_SEED_OFFSET = 10_000
+
+
+def check_algo_kwargs(spec: AlgoSpec, algo_kwargs: Mapping[str, Any]) -> None:
+    """Name unknown hyperparameters before building anything (instead of a constructor ``TypeError``)."""
+    parameters = inspect.signature(spec.load_class().__init__).parameters
+    if any(p.kind is inspect.Parameter.VAR_KEYWORD for p in parameters.values()):
+        return
+    unknown = sorted(set(algo_kwargs) - set(parameters) - {"policy"})
+    if unknown:
+        raise ValueError(
+            f"Unknown hyperparameters {unknown} for {spec.algo_class}. Env settings go in the `env` section "
+            "(or as env.<key>:value), evaluation settings in `eval`."
+        )
+
+
+def _prepare_folder(path: Path, overwrite: bool) -> bool:
+    """Empty the run folder; False when the run is finished and must be kept."""
+    if runs.is_finished(path) and not overwrite:
+        return False
+    if path.exists():
+        if not runs.is_finished(path):
+            print(f"{path} holds a run that was cut off; deleting it and starting again.", file=sys.stderr)
+        shutil.rmtree(path)
+    path.mkdir(parents=True)
+    return True
+
+
+def _final_evaluation(callback: TeamEvalCallback, model: BaseAlgorithm) -> None:
+    """Evaluate the final model, so that every run has an ``evaluations.npz`` ending at its last timestep."""
+    if callback.evaluations_timesteps and callback.evaluations_timesteps[-1] == model.num_timesteps:
+        return
+    returns, lengths = evaluate_team_policy(model, callback.eval_env, callback.n_eval_episodes, callback.deterministic)
+    callback.evaluations_timesteps.append(model.num_timesteps)
+    callback.evaluations_results.append(list(returns))
+    callback.evaluations_length.append(list(lengths))
+    assert callback.log_path is not None
+    np.savez(
+        callback.log_path,
+        timesteps=callback.evaluations_timesteps,
+        results=callback.evaluations_results,
+        ep_lengths=callback.evaluations_length,
+    )
+
+
+def _logger_formats() -> list[str]:
+    # tensorboard is in the `experiments` extra; without it the run still logs SB3's progress.csv.
+    if importlib.util.find_spec("tensorboard") is not None:
+        return ["csv", "tensorboard"]
+    warnings.warn("tensorboard is not installed: the run's tb/ folder gets SB3's progress.csv only.")
+    return ["csv"]
+
+
+def train(
+    algo: str,
+    task: str,
+    seed: int = 0,
+    episodes: int = 1000,
+    hyperparams: Mapping[str, Any] | Sequence[str] | None = None,
+    log_folder: str | Path = "logs",
+    progress_bar: bool | None = None,
+    overwrite: bool = False,
+    verbose: int = 0,
+) -> Path:
+    """
+    Train ``algo`` on ``task`` for ``episodes`` team episodes and write its run folder (see the module docstring).
+
+    :param algo: A registry name (``sb3_clwpo.experiments.registry.ALGOS``)
+    :param task: A task name of ``sb3_clwpo.common.envs.TASKS``
+    :param seed: Seed of the model and the training env (the evaluation env gets ``seed + 10000``)
+    :param episodes: Team episodes to train for
+    :param hyperparams: Overrides of the hyperparameter file: a mapping, or ``key:value`` strings
+    :param log_folder: Root of the run folders
+    :param progress_bar: Show an episode progress bar (None: when stderr is a terminal)
+    :param overwrite: Train again even if the run is finished
+    :param verbose: SB3 verbosity of the model (1: SB3's log table on stdout too)
+    :return: The run folder
+    """
+    if episodes < 1:
+        raise ValueError(f"episodes must be >= 1, got {episodes}.")
+    if task not in TASKS:
+        raise ValueError(f"Unknown task {task!r}. Known tasks: {sorted(TASKS)}.")
+    spec = get_spec(algo)
+    if hyperparams is None:
+        overrides: dict[str, Any] = {}
+    elif isinstance(hyperparams, Mapping):
+        overrides = dict(hyperparams)
+    else:
+        overrides = parse_overrides(hyperparams)
+    resolved = resolve_hyperparams(algo, task, overrides)
+    env_kwargs, eval_kwargs, algo_kwargs = split_hyperparams(resolved)
+    check_algo_kwargs(spec, algo_kwargs)
+
+    path = runs.run_dir(log_folder, algo, task, seed)
+    if not _prepare_folder(path, overwrite):
+        print(f"{path} is finished; skipping it (pass --overwrite to train again).")
+        return path
+    config = {
+        "algo": algo,
+        "task": task,
+        "seed": seed,
+        "episodes": episodes,
+        "hyperparams": resolved,
+        "versions": {
+            "sb3_clwpo": str(sb3_clwpo.__version__),
+            "stable_baselines3": str(stable_baselines3.__version__),
+            "torch": str(th.__version__),
+            "python": platform.python_version(),
+        },
+    }
+    (path / runs.CONFIG).write_text(yaml.safe_dump(config, sort_keys=False))
+    command = runs.train_command(algo, task, seed, episodes, log_folder, overrides)
+    (path / runs.COMMAND).write_text(shlex.join(command) + "\n")
+
+    eval_env_kwargs = {key: value for key, value in env_kwargs.items() if key not in ("n_envs", "num_cpus")}
+    csv_path = str(path / runs.EPISODES)
+    env: VecEnv | None = None
+    eval_env: VecEnv | None = None
+    try:
+        eval_env = make_vec_env(task, n_envs=1, seed=seed + EVAL_SEED_OFFSET, **eval_env_kwargs)
+        counter: SharedPolicyEpisodeLogger | TeamEpisodeLogger
+        callbacks: list[BaseCallback]
+        if spec.parameter_sharing:
+            env, n_agents = make_parameter_sharing_env(task, seed=seed, **env_kwargs)
+            counter = SharedPolicyEpisodeLogger(csv_path, n_agents, max_episodes=episodes)
+            callbacks = [counter]
+        else:
+            env = make_vec_env(task, seed=seed, **env_kwargs)
+            counter = TeamEpisodeLogger(csv_path)
+            callbacks = [counter, StopTrainingOnTeamEpisodes(episodes)]
+        model = spec.make_model(env, algo_kwargs, seed=seed, verbose=verbose)
+        formats = (["stdout"] if verbose >= 1 else []) + _logger_formats()
+        model.set_logger(configure(str(path / runs.TENSORBOARD), formats))
+        eval_callback = TeamEvalCallback(eval_env, log_path=str(path), verbose=0, **eval_kwargs)
+        callbacks.append(eval_callback)
+        if sys.stderr.isatty() if progress_bar is None else progress_bar:
+            callbacks.append(EpisodeProgressBar(counter, episodes, description=f"{algo} {task} seed {seed}"))
+        start = time.time()
+        with warnings.catch_warnings():
+            # SB3 warns when the training and evaluation envs differ in type, which the parameter-sharing
+            # reference does by design (SuperSuit's vec env vs MultiAgentVecEnv, same observations).
+            warnings.filterwarnings("ignore", message="Training and eval env are not of the same type")
+            model.learn(UNREACHABLE_TIMESTEPS, callback=CallbackList(callbacks))
+        if counter.n_episodes < episodes:
+            raise RuntimeError(
+                f"Training ended after {counter.n_episodes} of {episodes} episodes; the run is not marked done."
+            )
+        wall_seconds = time.time() - start
+        _final_evaluation(eval_callback, model)
+        model.save(str(path / runs.MODEL))
+    finally:
+        for vec_env in (env, eval_env):
+            if vec_env is not None:
+                vec_env.close()
+    summary = {"episodes": counter.n_episodes, "env_steps": int(model.num_timesteps), "wall_seconds": round(wall_seconds, 1)}
+    # Written last: its presence is what marks the run finished.
+    (path / runs.DONE).write_text(yaml.safe_dump(summary, sort_keys=False))
+    print(
+        f"{algo} on {task}, seed {seed}: {summary['episodes']} episodes, {summary['env_steps']} env steps, "
+        f"{summary['wall_seconds']} s -> {path}"
+    )
+    return path

@@ -1,0 +1,344 @@
+"""Experiments CLI: hyperparameters, run folders, resumable sweeps, Table 1 numbers by hand, plots, entry point."""
+
+import csv
+import subprocess
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+import pandas as pd
+import pytest
+import yaml
+
+from sb3_clwpo.common.callbacks import EPISODE_LOG_FIELDS
+from sb3_clwpo.experiments import iqm as iqm_module
+from sb3_clwpo.experiments import runs
+from sb3_clwpo.experiments.__main__ import main, parse_marks
+from sb3_clwpo.experiments.config import parse_overrides, resolve_hyperparams, split_hyperparams
+from sb3_clwpo.experiments.iqm import bootstrap_iqm, iqm_interval
+from sb3_clwpo.experiments.parameter_sharing import SharedPolicyEpisodeLogger
+from sb3_clwpo.experiments.plot import aggregate, make_plots, trailing_mean
+from sb3_clwpo.experiments.sweep import Job, JobResult, LocalBackend, load_sweep, run_sweep
+from sb3_clwpo.experiments.table import make_tables, time_to_target
+from sb3_clwpo.experiments.train import train
+from tests.conftest import TINY_CLWPO, TINY_MASAC
+
+TINY_ENV = {"n_envs": 1, "image_size": 36, "max_cycles": 15, "eval_freq": 10, "n_eval_episodes": 1}
+TINY = {
+    "masac": {**TINY_ENV, **TINY_MASAC, "learning_starts": 40, "batch_size": 4},
+    "clwpo": {**TINY_ENV, **TINY_CLWPO, "learning_starts": 40},
+    "ppo": {
+        **TINY_ENV,
+        "n_steps": 16,
+        "batch_size": 16,
+        "n_epochs": 1,
+        "policy_kwargs": {"features_extractor_kwargs": {"features_dim": 16}, "net_arch": [32]},
+    },
+}
+
+
+def as_overrides(hyperparams: dict) -> list[str]:
+    """The ``--hyperparams`` strings of a mapping (flow YAML, as a user would type them)."""
+    return [
+        f"{key}:{yaml.safe_dump(value, default_flow_style=True).strip().removesuffix('...').strip()}"
+        for key, value in hyperparams.items()
+    ]
+
+
+# --- hyperparameters ----------------------------------------------------------------------------------
+
+
+def test_defaults_match_examples_train_and_overrides_route_by_section() -> None:
+    clwpo = resolve_hyperparams("clwpo", "pistonball_5")
+    assert clwpo["env"] == {"n_envs": 4, "frame_stack": 2, "image_size": 64, "max_cycles": 125}
+    assert (clwpo["buffer_size"], clwpo["learning_starts"], clwpo["batch_size"]) == (50_000, 5_000, 16)
+    assert resolve_hyperparams("masac", "pistonball_5")["batch_size"] == 128
+    assert resolve_hyperparams("masac", "cooperative_pong")["env"]["max_cycles"] == 900
+
+    overrides = parse_overrides(
+        [
+            "n_envs:1",
+            "max_cycles:15",
+            "eval_freq:10",
+            "learning_rate:1e-3",
+            "train_freq:[1, episode]",
+            "env.foo:bar",
+            "policy_kwargs:{features_dim: 64}",
+        ]
+    )
+    env, evaluation, algo = split_hyperparams(resolve_hyperparams("masac", "pistonball_5", overrides))
+    assert env == {"n_envs": 1, "frame_stack": 2, "image_size": 64, "max_cycles": 15, "foo": "bar"}
+    assert evaluation == {"eval_freq": 10, "n_eval_episodes": 4}
+    assert algo["learning_rate"] == 1e-3 and isinstance(algo["learning_rate"], float)
+    assert algo["train_freq"] == (1, "episode")  # a tuple, as SB3 needs
+    assert algo["policy_kwargs"] == {"features_dim": 64}
+
+    # Ablations pin their switch; overriding it would silently undo the ablation.
+    assert resolve_hyperparams("clwpo_image", "pistonball_5")["model_free_weight"] == 0.0
+    assert resolve_hyperparams("clwpo_rec_obs", "pistonball_5")["contrastive"] is False
+    with pytest.raises(ValueError, match="pins"):
+        resolve_hyperparams("clwpo_fixed_roll", "pistonball_5", {"rollout_length": "adaptive"})
+    with pytest.raises(ValueError, match="key:value"):
+        parse_overrides(["learning_rate"])
+
+
+# --- train ----------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("algo", ["masac", "clwpo", "ppo"])
+def test_train_writes_the_run_folder(tmp_path: Path, algo: str) -> None:
+    path = train(algo, "pistonball_5", seed=1, episodes=3, hyperparams=as_overrides(TINY[algo]), log_folder=tmp_path)
+    assert path == tmp_path / algo / "pistonball_5" / "seed_1"
+    assert {p.name for p in path.iterdir()} == {
+        "config.yml",
+        "command.txt",
+        "episodes.csv",
+        "evaluations.npz",
+        "model.zip",
+        "tb",
+        "done",
+    }
+    assert any(p.name.startswith("events.out.tfevents") for p in (path / "tb").iterdir())
+
+    episodes = pd.read_csv(path / "episodes.csv")
+    assert tuple(episodes.columns) == EPISODE_LOG_FIELDS
+    assert list(episodes["episode"]) == [1, 2, 3]
+    assert (episodes["steps"] <= 15).all()  # max_cycles
+    np.testing.assert_array_equal(episodes["env_steps"], 5 * np.cumsum(episodes["steps"]))  # agent-steps, 5 agents, 1 copy
+    assert episodes["wall_seconds"].is_monotonic_increasing
+
+    config = yaml.safe_load((path / "config.yml").read_text())
+    assert (config["algo"], config["task"], config["seed"], config["episodes"]) == (algo, "pistonball_5", 1, 3)
+    assert config["hyperparams"]["env"] == {"n_envs": 1, "frame_stack": 2, "image_size": 36, "max_cycles": 15}
+    command = (path / "command.txt").read_text()
+    assert "-m sb3_clwpo.experiments train --algo " + algo in command and "max_cycles:15" in command
+    evaluations = np.load(path / "evaluations.npz")
+    assert evaluations["timesteps"][-1] == episodes["env_steps"].iloc[-1]  # the final model is always evaluated
+    assert evaluations["results"].shape[1] == 1
+    assert yaml.safe_load((path / "done").read_text())["episodes"] == 3
+
+    # Finished: a second call leaves it as it is.
+    mtime = (path / "done").stat().st_mtime_ns
+    train(algo, "pistonball_5", seed=1, episodes=3, hyperparams=as_overrides(TINY[algo]), log_folder=tmp_path)
+    assert (path / "done").stat().st_mtime_ns == mtime
+
+
+def test_unknown_hyperparameter_is_named_before_anything_is_written(tmp_path: Path) -> None:
+    with pytest.raises(ValueError, match="lerning_rate"):
+        train("masac", "pistonball_5", episodes=1, hyperparams=["lerning_rate:0.1"], log_folder=tmp_path)
+    assert not any(tmp_path.iterdir())
+
+
+def test_shared_policy_logger_builds_team_episodes_from_rewards_and_dones(tmp_path: Path) -> None:
+    # 2 copies x 2 agents; copy 0 ends at step 2, copy 1 at step 3.
+    model = SimpleNamespace(get_env=lambda: SimpleNamespace(num_envs=4), logger=None, num_timesteps=0)
+    logger = SharedPolicyEpisodeLogger(str(tmp_path / "episodes.csv"), n_agents=2, max_episodes=2)
+    logger.init_callback(model)  # type: ignore[arg-type]
+    logger.on_training_start({}, {})
+    steps = [([1, 3, 0, 0], [0, 0, 0, 0]), ([1, 1, 2, 2], [1, 1, 0, 0]), ([0, 0, 4, 4], [0, 0, 1, 1])]
+    keep_going = []
+    for t, (rewards, dones) in enumerate(steps, start=1):
+        model.num_timesteps = 4 * t
+        logger.update_locals({"rewards": np.array(rewards, dtype=np.float32), "dones": np.array(dones, dtype=bool)})
+        keep_going.append(logger.on_step())
+    logger.on_training_end()
+    assert keep_going == [True, True, False]  # stops at max_episodes
+    rows = pd.read_csv(tmp_path / "episodes.csv")
+    assert list(rows["steps"]) == [2, 3]
+    assert list(rows["team_return"]) == [3.0, 6.0]  # mean over agents: (2 + 4) / 2, (6 + 6) / 2
+    assert list(rows["env_steps"]) == [8, 12]
+
+
+# --- sweep ----------------------------------------------------------------------------------------------
+
+
+class RecordingBackend:
+    def __init__(self) -> None:
+        self.jobs: list[Job] = []
+
+    def run(self, jobs: Sequence[Job], log_folder: Path) -> list[JobResult]:
+        self.jobs += jobs
+        return [JobResult(job, 0, 0.0) for job in jobs]
+
+
+def test_shipped_protocols() -> None:
+    paper = load_sweep("paper")
+    assert len(paper) == 5 * 4 * 5 and {job.episodes for job in paper} == {2000}
+    assert {job.algo for job in paper} == {"clwpo", "masac", "clwpo_rec_obs", "clwpo_fixed_roll", "clwpo_image"}
+    cpu = load_sweep("cpu")
+    assert len(cpu) == 3 * 2 * 3 and {job.episodes for job in cpu} == {300}
+    assert {job.algo for job in cpu} == {"clwpo", "masac", "ppo"} and {job.task for job in cpu} == {
+        "pistonball_5",
+        "cooperative_pong",
+    }
+    assert [job.seed for job in cpu] == sorted(job.seed for job in cpu)  # seed by seed
+
+
+def test_sweep_skips_finished_runs_and_restarts_cut_off_ones(tmp_path: Path) -> None:
+    sweep_file = tmp_path / "tiny.yml"
+    sweep_file.write_text(
+        yaml.safe_dump(
+            {"episodes": 2, "seeds": [0, 1], "algos": ["masac"], "tasks": ["pistonball_5"], "hyperparams": TINY["masac"]}
+        )
+    )
+    logs = tmp_path / "logs"
+    jobs = load_sweep(sweep_file)
+    assert [(job.algo, job.seed) for job in jobs] == [("masac", 0), ("masac", 1)]
+    finished, cut_off = jobs[0].path(logs), jobs[1].path(logs)
+    finished.mkdir(parents=True)
+    (finished / "done").write_text("episodes: 2\n")
+    mtime = (finished / "done").stat().st_mtime_ns
+    cut_off.mkdir(parents=True)
+    (cut_off / "episodes.csv").write_text("episode,steps,team_return,env_steps,wall_seconds\n1,15,0.0,75,1.0\n")
+
+    results = run_sweep(jobs, logs, LocalBackend(env={"OMP_NUM_THREADS": "1"}))  # trains in a subprocess
+    assert [(result.job.seed, result.returncode) for result in results] == [(1, 0)]
+    assert (finished / "done").stat().st_mtime_ns == mtime and not (finished / "episodes.csv").exists()
+    assert runs.is_finished(cut_off) and len(pd.read_csv(cut_off / "episodes.csv")) == 2
+
+    backend = RecordingBackend()
+    assert run_sweep(jobs, logs, backend) == [] and backend.jobs == []
+
+
+def test_sweep_rejects_unknown_algorithms(tmp_path: Path) -> None:
+    sweep_file = tmp_path / "bad.yml"
+    sweep_file.write_text(yaml.safe_dump({"episodes": 2, "algos": ["mappo"], "tasks": ["pistonball_5"]}))
+    with pytest.raises(ValueError, match="mappo"):
+        load_sweep(sweep_file)
+
+
+# --- table ----------------------------------------------------------------------------------------------
+
+
+def write_run(root: Path, algo: str, task: str, seed: int, steps: list[int]) -> None:
+    """A synthetic run: wall-clock 2 s per episode, 5 agents, returns -steps / 10."""
+    path = runs.run_dir(root, algo, task, seed)
+    path.mkdir(parents=True)
+    with open(path / "episodes.csv", "w", newline="") as file:
+        writer = csv.writer(file)
+        writer.writerow(EPISODE_LOG_FIELDS)
+        for episode, (n, total) in enumerate(zip(steps, np.cumsum(steps), strict=True), start=1):
+            writer.writerow([episode, n, -n / 10, 5 * total, 2.0 * episode])
+    (path / "done").write_text("")
+
+
+@pytest.fixture
+def synthetic_logs(tmp_path: Path) -> Path:
+    logs = tmp_path / "logs"
+    write_run(logs, "clwpo", "pistonball_5", 0, [40] * 60 + [20] * 60)  # 120 episodes
+    write_run(logs, "clwpo", "pistonball_5", 1, [30] * 120)
+    write_run(logs, "masac", "pistonball_5", 0, [50] * 100)
+    write_run(logs, "masac", "pistonball_5", 1, [60] * 80)  # shorter than the mark 100
+    write_run(logs, "clwpo", "cooperative_pong", 0, list(range(1, 151)))  # steps = episode number
+    return logs
+
+
+def test_table_numbers_match_a_hand_computation(synthetic_logs: Path, tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    text = make_tables([synthetic_logs], out, marks=[60, 100, 1000], reps=200)
+    table = pd.read_csv(out / "table.csv").set_index(["task", "algo", "mark"])
+
+    def cell(algo: str, mark: int, task: str = "pistonball_5") -> tuple:
+        row = table.loc[(task, algo, mark)]
+        return row["n_seeds"], row["mean"], row["std"]
+
+    # clwpo seed 0 at 60: 40; at 100: (60 * 40 + 40 * 20) / 100 = 32. Seed 1: 30.
+    assert cell("clwpo", 60) == (2, 35.0, 5.0)  # std with ddof=0: |40 - 30| / 2
+    assert cell("clwpo", 100) == (2, 31.0, 1.0)
+    assert cell("masac", 60) == (2, 55.0, 5.0)
+    assert cell("masac", 100) == (1, 50.0, 0.0)  # seed 1 has only 80 episodes
+    assert cell("clwpo", 100, "cooperative_pong") == (1, 50.5, 0.0)  # mean of 1..100
+    assert table.loc[("pistonball_5", "clwpo", 1000), "n_seeds"] == 0
+    assert table.loc[("pistonball_5", "clwpo", 1000), "paper_mean"] == 42.47
+    # The paper's other algorithms beside ours, in its column order.
+    raw = pd.read_csv(out / "table.csv")
+    at_1k = raw[(raw["task"] == "pistonball_5") & (raw["mark"] == 1000)]
+    assert list(at_1k["algo"]) == ["clwpo", "masac", "mappo", "mamba"]
+    assert "| Pistonball 5agents (↓) | CLWPO | 2 | 35.00 ± 5.00 | - |" in text
+    assert "| Pistonball 5agents (↓) | CLWPO | 0 | - | 42.47 ± 17.37 |" in text
+    assert (out / "table.md").read_text() == text
+
+    iqm = pd.read_csv(out / "iqm.csv").set_index(["task", "algo", "mark"])
+    # Two seeds: the 25%-trimmed mean cuts nothing; bootstrap means lie in [30, 40].
+    assert iqm.loc[("pistonball_5", "clwpo", 60), "iqm"] == 35.0
+    assert (
+        30.0
+        <= iqm.loc[("pistonball_5", "clwpo", 60), "ci_low"]
+        <= 35.0
+        <= iqm.loc[("pistonball_5", "clwpo", 60), "ci_high"]
+        <= 40.0
+    )
+    assert tuple(iqm.loc[("pistonball_5", "masac", 100), ["iqm", "ci_low", "ci_high"]]) == (50.0, 50.0, 50.0)
+
+    hits = pd.read_csv(out / "time_to_target.csv").set_index(["task", "algo", "seed"])
+    # clwpo seed 0: the mean of episodes e-49..e is (40 (110 - e) + 20 (e - 60)) / 50 <= 31 from e = 83 on
+    # (e = 82: 31.2); env steps then 5 (60 * 40 + 23 * 20) = 14300, wall 2 s x 83.
+    assert tuple(hits.loc[("pistonball_5", "clwpo", 0), ["episode", "wall_seconds", "env_steps"]]) == (83, 166.0, 14300)
+    assert hits.loc[("pistonball_5", "clwpo", 1), "episode"] == 50  # 30 <= 31 at the first full window
+    assert hits.loc[("pistonball_5", "masac", 0), ["episode", "wall_seconds"]].isna().all()  # 50 steps: never
+    # Pong (higher is better, >= 100): the mean of e-49..e is e - 24.5 >= 100 from e = 125 on.
+    assert hits.loc[("cooperative_pong", "clwpo", 0), "episode"] == 125
+    assert "| Pistonball 5agents (↓) | CLWPO | <= 31 | 2/2 | 66.5 ± 16.5 | 2.2 min ± 33 s |" in text
+
+
+def test_time_to_target_custom_threshold_and_iqm_of_one_value() -> None:
+    steps = np.array([60.0] * 10 + [10.0] * 10)
+    episodes = runs.Episodes(np.arange(1, 21), steps, -steps, np.cumsum(steps), np.arange(1, 21) * 1.5)
+    hit = time_to_target(episodes, target=35.0, higher_is_better=False, window=10)
+    assert hit is not None and (hit.episode, hit.wall_seconds) == (15, 22.5)  # (5 * 60 + 5 * 10) / 10 = 35
+    assert time_to_target(episodes, target=5.0, higher_is_better=False, window=10) is None
+    assert iqm_interval([7.0], reps=50) == (7.0, 7.0, 7.0)
+
+
+def test_numpy_bootstrap_agrees_with_rliable() -> None:
+    values = [10.0, 20.0, 30.0, 40.0, 100.0]
+    iqm, low, high = bootstrap_iqm(values, reps=2_000)
+    assert iqm == 30.0  # 25% trimmed from each end of 5 values: mean of 20, 30, 40
+    assert 10.0 <= low < iqm < high <= 100.0
+    if iqm_module._rliable() is None:
+        pytest.skip("rliable cannot be imported here (arch / pandas versions); the numpy bootstrap is used")
+    rl_iqm, rl_low, rl_high = iqm_interval(values, reps=2_000)
+    assert rl_iqm == iqm and abs(rl_low - low) < 5.0 and abs(rl_high - high) < 5.0
+
+
+def test_cli_table_and_marks(synthetic_logs: Path, tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    assert parse_marks("1K,2K") == [1000, 2000] and parse_marks("250, 500") == [250, 500]
+    out = tmp_path / "cli"
+    argv = ["table", "--log-folder", str(synthetic_logs), "--at", "60,100", "--out", str(out), "--reps", "100"]
+    assert main([*argv, "--target", "pistonball_5:45"]) == 0
+    assert "Average episode steps over the first 60 episodes" in capsys.readouterr().out
+    hits = pd.read_csv(out / "time_to_target.csv").set_index(["task", "algo", "seed"])
+    assert hits.loc[("pistonball_5", "clwpo", 0), "episode"] == 50  # 40 <= 45 from the first window on
+    with pytest.raises(SystemExit):
+        main(["table", "--log-folder", str(tmp_path / "nothing")])
+
+
+# --- plot -----------------------------------------------------------------------------------------------
+
+
+def test_smoothing_and_standard_error_by_hand() -> None:
+    np.testing.assert_allclose(trailing_mean(np.array([1.0, 2.0, 3.0, 4.0]), 2), [1.0, 1.5, 2.5, 3.5])
+    curve = aggregate([np.array([1.0, 2.0, 3.0]), np.array([3.0, 4.0])])
+    np.testing.assert_allclose(curve.mean, [2.0, 3.0, 3.0])
+    np.testing.assert_allclose(curve.sem, [1.0, 1.0, 0.0])  # std(ddof=1) of (1, 3) is sqrt(2), over sqrt(2) seeds
+    np.testing.assert_array_equal(curve.n_seeds, [2, 2, 1])
+
+
+def test_plot_writes_figures(synthetic_logs: Path, tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    out = tmp_path / "plots"
+    assert make_plots([synthetic_logs], out, smooth=10) == [out / "fig2_returns.png"]
+    assert "fig5_ablations.png not written" in capsys.readouterr().out
+    write_run(synthetic_logs, "clwpo_image", "pistonball_5", 0, [35] * 120)
+    written = make_plots([synthetic_logs], out, smooth=10)
+    assert written == [out / "fig2_returns.png", out / "fig5_ablations.png"]
+    for path in written:
+        assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and path.stat().st_size > 10_000
+
+
+def test_module_entry_point_help() -> None:
+    result = subprocess.run(
+        [sys.executable, "-m", "sb3_clwpo.experiments", "--help"], capture_output=True, text=True, check=True, timeout=60
+    )
+    assert all(command in result.stdout for command in ("train", "sweep", "table", "plot"))
