@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 import torch as th
+from gymnasium import spaces
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 from sb3_clwpo import CLWPO, MASAC, make_vec_env
@@ -119,3 +120,27 @@ def test_seq_len_longer_than_an_episode() -> None:
         validate_seq_len(17, 15)
     with pytest.raises(ValueError, match=">= 2"):
         validate_seq_len(1, None)
+
+
+class _MultiDiscreteTeamEnv(VectorTeamEnv):
+    def action_space(self, agent: str) -> spaces.MultiDiscrete:
+        return spaces.MultiDiscrete([2, 2])
+
+
+def test_unsupported_action_space_is_refused_clearly() -> None:
+    with pytest.raises(TypeError, match="supports Discrete and Box"):
+        make_vec_env(_MultiDiscreteTeamEnv)
+
+
+@pytest.mark.parametrize(("model_class", "kwargs"), MODELS)
+def test_losses_reach_tensorboard(model_class, kwargs, tmp_path) -> None:
+    from stable_baselines3.common.logger import configure
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    model = model_class("CnnPolicy", tiny_env(), **kwargs)
+    model.set_logger(configure(str(tmp_path), ["tensorboard"]))
+    model.learn(2 * 5 * 15 * 2, log_interval=1)
+    events = EventAccumulator(str(tmp_path))
+    events.Reload()
+    assert "train/critic_loss" in events.Tags()["scalars"]
+    assert "rollout/ep_len_mean" in events.Tags()["scalars"]
