@@ -34,6 +34,7 @@ def main() -> None:
     parser.add_argument("--frame-stack", type=int, default=2)
     parser.add_argument("--image-size", type=int, default=64)
     parser.add_argument("--batch-size", type=int, default=None, help="default: the algorithm's")
+    parser.add_argument("--train-freq", type=int, default=None, help="env steps between updates; default: the algorithm's")
     parser.add_argument("--buffer-size", type=int, default=50_000)
     parser.add_argument("--learning-starts", type=int, default=5_000, help="agent-steps of random actions")
     parser.add_argument("--eval-freq", type=int, default=2_000, help="env steps (all copies) between evaluations")
@@ -56,6 +57,7 @@ def main() -> None:
         buffer_size=args.buffer_size,
         learning_starts=args.learning_starts,
         seed=args.seed,
+        **({} if args.train_freq is None else {"train_freq": args.train_freq}),
         verbose=0,
     )
     keys = ["learning_rate", "batch_size", "gamma", "tau", "ent_coef", "target_entropy_value", "train_freq"]

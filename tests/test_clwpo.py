@@ -9,6 +9,7 @@ from sb3_clwpo.clwpo.cvb import standard_normal_kl
 from sb3_clwpo.clwpo.imagination import imagination_actor_loss, imagine
 from sb3_clwpo.clwpo.latent_world_loss import cvb_loss
 from sb3_clwpo.clwpo.teammate_models import teammate_loss
+from sb3_clwpo.clwpo.world_model import symexp, symlog
 from tests.conftest import TINY_CLWPO, tiny_env
 
 
@@ -55,8 +56,8 @@ def test_cvb_terms_match_their_definitions(trained: CLWPO) -> None:
     prev_actions = policy.head.encode(data.actions)
     post = policy.representation.observe(data.observations, prev_actions, data.is_first)
     loss = cvb_loss(policy.representation, policy.world, post, data, prev_actions, kl_scale=0.5, vae_kl_scale=0.25)
-    # Reward: 0.5 squared error summed over agents, on rows that are not episode starts.
-    error = 0.5 * ((policy.world.reward(post.global_latent) - data.rewards) ** 2).sum(-1)
+    # Reward: 0.5 squared error of symlog rewards summed over agents, on rows that are not episode starts.
+    error = 0.5 * ((policy.world.reward(post.global_latent) - symlog(data.rewards)) ** 2).sum(-1)
     mask = 1.0 - data.is_first
     th.testing.assert_close(loss.reward, (error * mask).sum() / mask.sum())
     th.testing.assert_close(loss.vae_kl, standard_normal_kl(post.global_mean, post.global_std).mean())
@@ -65,6 +66,25 @@ def test_cvb_terms_match_their_definitions(trained: CLWPO) -> None:
     expected = loss.contrastive + loss.reward + loss.continuation + 0.5 * loss.kl + 0.25 * loss.vae_kl + loss.vae_rec
     th.testing.assert_close(loss.total, expected)
     assert float(loss.kl.detach()) >= 1.0 - 1e-6  # free nats floor
+
+
+def test_symlog_reward_scale() -> None:
+    x = th.tensor([-45.0, -1.0, 0.0, 0.5, 22.6])
+    th.testing.assert_close(symlog(x), th.sign(x) * th.log(1 + x.abs()))
+    th.testing.assert_close(symexp(symlog(x)), x)
+    assert float(symlog(th.tensor(45.0))) < 4.0  # heavy tails compressed
+
+
+def test_policy_side_reads_posterior_means(trained: CLWPO) -> None:
+    policy = trained.policy
+    data = trained.replay_buffer.sample(2, seq_len=3)
+    post = policy.representation.observe(data.observations, policy.head.encode(data.actions), data.is_first)
+    th.testing.assert_close(post.policy_global, policy.representation.infer_global(post.local_mean)[0])
+    # Acting is deterministic in the latent: the same inputs give the same next state even when sampling actions.
+    obs = tiny_env(n_envs=1).reset()
+    _, state_a = trained.predict(obs, deterministic=False)
+    _, state_b = trained.predict(obs, deterministic=False)
+    np.testing.assert_allclose(state_a[1], state_b[1])
 
 
 def _grads(module: th.nn.Module) -> bool:

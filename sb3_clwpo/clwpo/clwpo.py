@@ -244,8 +244,9 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
         for field, value in cvb._asdict().items():
             logs[f"world_model/{field}"] = float(value.detach())
 
-        # Transitions (t -> t + 1) inside each window, on detached latents.
-        local, global_latent = posterior.local.detach().float(), posterior.global_latent.detach().float()
+        # Transitions (t -> t + 1) inside each window, on detached latents. The model-free side reads the
+        # posterior means: the samples' noise (std ~0.8 early on) would otherwise dominate the critics' input.
+        local, global_latent = posterior.local_mean.detach().float(), posterior.policy_global.detach().float()
         valid_rows = (1.0 - data.is_first[:, 1:]).flatten()
         local_t, local_next = local[:, :-1].flatten(0, 1), local[:, 1:].flatten(0, 1)
         state, next_state = global_latent[:, :-1].flatten(0, 1), global_latent[:, 1:].flatten(0, 1)

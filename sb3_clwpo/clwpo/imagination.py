@@ -77,7 +77,7 @@ def imagine(policy: "CLWPOPolicy", start: th.Tensor, horizons: th.Tensor, gamma:
             joint = own_mask * own.encoded.unsqueeze(2) + mate_mask * mates.encoded  # (N, self, n, A)
             with policy.autocast():
                 state = policy.world.step(state, joint).float()
-                reward = policy.world.reward(state).float()
+                reward = policy.world.predict_reward(state)
                 cont = th.sigmoid(policy.world.continuation(state).float()).squeeze(-1)
             states.append(state)
             rewards.append(reward.diagonal(dim1=-2, dim2=-1))  # agent i's reward in its own trajectory

@@ -6,8 +6,9 @@ The CVB objective of Eq. 7 on one posterior pass, and the teammate-model loss of
 
 - contrastive: InfoNCE between ``s_t`` and the joint observation embedding of ``o_t``, the other
   ``B * T - 1`` rows of the batch as negatives (or, with ``contrastive=False``, pixel reconstruction);
-- reward: Gaussian log-likelihood (unit variance) of ``r_t`` given ``s_t``, per agent, on rows that are
-  not episode starts (their reward slot is empty);
+- reward: Gaussian log-likelihood (unit variance) of ``symlog(r_t)`` given ``s_t``, per agent, on rows that
+  are not episode starts (their reward slot is empty); the symlog scale (DreamerV3) keeps pistonball's
+  heavy-tailed rewards (std ~7, tails of +-45 per agent and step) from swamping the other terms;
 - continuation: Bernoulli log-likelihood of ``1 - terminated_t`` given ``s_t``;
 - kl: balanced transition KL between the posterior ``s_t`` and ``p(s_t | s_{t-1}, a_{t-1})`` for rows
   whose predecessor is in the same episode;
@@ -21,7 +22,7 @@ import torch as th
 import torch.nn.functional as F
 
 from sb3_clwpo.clwpo.cvb import balanced_kl, info_nce, standard_normal_kl
-from sb3_clwpo.clwpo.world_model import LatentWorld, Posterior, RepresentationModel
+from sb3_clwpo.clwpo.world_model import LatentWorld, Posterior, RepresentationModel, symlog
 from sb3_clwpo.common.type_aliases import MultiAgentSequenceSamples
 
 
@@ -79,7 +80,7 @@ def cvb_loss(
         prediction = world.decoder(th.cat([posterior.hidden, posterior.local], dim=-1)).float()
         contrastive = 0.5 * (prediction - target).pow(2).flatten(3).sum(-1).mean()
         accuracy = th.zeros((), device=global_latent.device)
-    reward_error = 0.5 * (world.reward(global_latent).float() - data.rewards).pow(2).sum(-1)
+    reward_error = 0.5 * (world.reward(global_latent).float() - symlog(data.rewards)).pow(2).sum(-1)
     reward = _masked_mean(reward_error, not_first)
     continuation = F.binary_cross_entropy_with_logits(
         world.continuation(global_latent).float().squeeze(-1), 1.0 - data.terminated

@@ -212,7 +212,8 @@ class CLWPOPolicy(BasePolicy):
             agent_state = AgentState(*(th.as_tensor(x, device=self.device).view(-1, n, x.shape[-1]) * keep_t for x in state))
             with self.autocast():
                 embed = self.representation.encoder(obs_tensor.view(-1, n, *obs_tensor.shape[1:]))
-            hidden, _, _, latent = self.representation.local_step(embed.float(), agent_state, sample=not deterministic)
+            # Actors are trained on the local means, so they act on them; exploration comes from the actor.
+            hidden, _, _, latent = self.representation.local_step(embed.float(), agent_state, sample=False)
             sample = self.act(latent, deterministic)
         action = sample.action.reshape(n_envs, *sample.action.shape[2:]).cpu().numpy()
         new_state: NumpyState = (

@@ -29,6 +29,16 @@ from sb3_clwpo.common.layers import AgentLinear, AgentMLP
 MIN_STD = 0.1
 
 
+def symlog(x: th.Tensor) -> th.Tensor:
+    """``sign(x) log(1 + |x|)``: the reward head's target scale (DreamerV3), so heavy-tailed rewards do not swamp the CVB."""
+    return th.sign(x) * th.log1p(x.abs())
+
+
+def symexp(x: th.Tensor) -> th.Tensor:
+    """Inverse of ``symlog``."""
+    return th.sign(x) * th.expm1(x.abs())
+
+
 def _gaussian(params: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
     """Mean and std from ``(..., 2 * d)``; a floor on std keeps KL terms well conditioned (as in Dreamer)."""
     mean, raw_std = params.float().chunk(2, dim=-1)
@@ -89,6 +99,7 @@ class Posterior(NamedTuple):
     global_mean: th.Tensor  # (B, T, G)
     global_std: th.Tensor
     global_latent: th.Tensor  # (B, T, G) samples s_t
+    policy_global: th.Tensor  # (B, T, G) the VAE encoder's mean on the local means: the critics' noise-free s_t
 
 
 class RepresentationModel(nn.Module):
@@ -169,11 +180,14 @@ class RepresentationModel(nn.Module):
             state = AgentState(state.hidden * keep, state.latent * keep, prev_actions[:, t] * keep)
             hidden, mean, std, latent = self.local_step(embed[:, t], state)
             outputs.append((hidden, mean, std, latent))
-            state = AgentState(hidden, latent, state.action)
+            # The recurrence reads the local mean, as acting does (``predict``), so that training and
+            # execution see the same GRU inputs; the samples feed the VAE and the CVB terms.
+            state = AgentState(hidden, mean, state.action)
         hidden, local_mean, local_std, local = (th.stack(x, dim=1) for x in zip(*outputs, strict=True))
         global_mean, global_std = self.infer_global(local)
         global_latent = global_mean + global_std * th.randn_like(global_std)
-        return Posterior(embed, hidden, local_mean, local_std, local, global_mean, global_std, global_latent)
+        policy_global = self.infer_global(local_mean)[0]
+        return Posterior(embed, hidden, local_mean, local_std, local, global_mean, global_std, global_latent, policy_global)
 
 
 class LatentWorld(nn.Module):
@@ -224,6 +238,10 @@ class LatentWorld(nn.Module):
         """A reparameterised sample of the next global latent (imagination)."""
         mean, std = self.prior(global_latent, joint_action)
         return mean + std * th.randn_like(std)
+
+    def predict_reward(self, global_latent: th.Tensor) -> th.Tensor:
+        """Per-agent reward in env units (the head is trained on ``symlog`` rewards)."""
+        return symexp(self.reward(global_latent).float())
 
 
 class ObservationDecoder(nn.Module):
