@@ -157,11 +157,8 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
         except FileNotFoundError:
             raise
         except (KeyError, ValueError, RuntimeError, OSError, EOFError) as error:
-            message = str(error)
-            if "does not match the model" in message or "Observation spaces do not match" in message:
-                raise ValueError(message) from error
-            if "Action spaces do not match" in message:
-                raise ValueError(message) from error
+            if isinstance(error, ValueError) and ("does not match" in str(error) or "do not match" in str(error)):
+                raise  # an env of another task: the message already names the problem and the fix
             raise ValueError(
                 f"Could not load {cls.__name__} from {path!r}: the file is corrupted or not a {cls.__name__} save "
                 f"({type(error).__name__}: {error}). Save it again with `model.save(path)`."
@@ -180,9 +177,9 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
             total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar
         )
         self._learn_callback = learn_callback
-        if reset_num_timesteps or self._last_state is None:
+        if reset_num_timesteps:
+            # SB3 has just reset the env (and _last_episode_starts): start the recurrent state afresh too.
             self._last_state = None
-            self._last_episode_starts = np.ones((self.n_envs,), dtype=bool)
         return total_timesteps, learn_callback
 
     def learn(
