@@ -12,19 +12,18 @@ from typing import Any
 import numpy as np
 import torch as th
 from gymnasium import spaces
-from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
 
-from sb3_clwpo.clwpo.world_model import AgentState, LatentWorld, RepresentationModel, _mlp
+from sb3_clwpo.clwpo.world_model import AgentState, LatentWorld, RepresentationModel, layer_norm_mlp
 from sb3_clwpo.common.distributions import ActionSample, CategoricalHead, make_action_head
 from sb3_clwpo.common.layers import AgentMLP
-from sb3_clwpo.common.precision import autocast
+from sb3_clwpo.common.policies import MultiAgentPolicy
 from sb3_clwpo.common.soft_actor_critic import JointCritic
 
 NumpyState = tuple[np.ndarray, np.ndarray, np.ndarray]
 
 
-class CLWPOPolicy(BasePolicy):
+class CLWPOPolicy(MultiAgentPolicy):
     """
     Representation model, latent world, actors, teammate models, critics and value functions of CLWPO.
 
@@ -109,8 +108,8 @@ class CLWPOPolicy(BasePolicy):
         self.critic_target.load_state_dict(self.critic.state_dict())
         self.critic_target.requires_grad_(False)
         # State values v_psi_i(s) of Eq. 12, one output per agent, with a slow target.
-        self.value = _mlp(self.global_dim, self.net_arch[0], n, layers=len(self.net_arch))
-        self.value_target = _mlp(self.global_dim, self.net_arch[0], n, layers=len(self.net_arch))
+        self.value = layer_norm_mlp(self.global_dim, self.net_arch[0], n, layers=len(self.net_arch))
+        self.value_target = layer_norm_mlp(self.global_dim, self.net_arch[0], n, layers=len(self.net_arch))
         self.value_target.load_state_dict(self.value.state_dict())
         self.value_target.requires_grad_(False)
 
@@ -142,9 +141,6 @@ class CLWPOPolicy(BasePolicy):
         return data
 
     # --- networks -----------------------------------------------------------------------------
-    def autocast(self) -> Any:
-        return autocast(self.device, self.mixed_precision)
-
     def act(self, local_latent: th.Tensor, deterministic: bool = False) -> ActionSample:
         """Each agent's action from its own local latent ``s^i`` only (decentralised execution)."""
         with self.autocast():
@@ -162,14 +158,6 @@ class CLWPOPolicy(BasePolicy):
         with self.autocast():
             out = self.teammates(latents.flatten(-3, -2))
         return out.float().unflatten(-2, (n, n))
-
-    def q_values(self, state: th.Tensor, actions: th.Tensor, own_actions: th.Tensor | None = None) -> list[th.Tensor]:
-        with self.autocast():
-            return [q.float() for q in self.critic(state, actions, own_actions)]
-
-    def target_q_values(self, state: th.Tensor, actions: th.Tensor, own_actions: th.Tensor | None = None) -> list[th.Tensor]:
-        with self.autocast():
-            return [q.float() for q in self.critic_target(state, actions, own_actions)]
 
     # --- acting -------------------------------------------------------------------------------
     def initial_numpy_state(self, n_envs: int) -> NumpyState:
@@ -199,11 +187,7 @@ class CLWPOPolicy(BasePolicy):
         obs_tensor, _ = self.obs_to_tensor(observation)
         assert isinstance(obs_tensor, th.Tensor)
         n_envs, n = obs_tensor.shape[0], self.n_agents
-        if n_envs % n != 0:
-            raise ValueError(
-                f"predict got {n_envs} observations; it needs all agents of each env copy "
-                f"(a multiple of n_agents={n}, flat index copy * n_agents + agent)."
-            )
+        grouped = self.group_by_copy(obs_tensor)
         if state is None:
             state = self.initial_numpy_state(n_envs)
         keep = 1.0 - (np.zeros(n_envs) if episode_start is None else np.asarray(episode_start, dtype=np.float32))
@@ -211,7 +195,7 @@ class CLWPOPolicy(BasePolicy):
             keep_t = th.as_tensor(keep, dtype=th.float32, device=self.device).view(-1, n, 1)
             agent_state = AgentState(*(th.as_tensor(x, device=self.device).view(-1, n, x.shape[-1]) * keep_t for x in state))
             with self.autocast():
-                embed = self.representation.encoder(obs_tensor.view(-1, n, *obs_tensor.shape[1:]))
+                embed = self.representation.encoder(grouped)
             # Actors are trained on the local means, so they act on them; exploration comes from the actor.
             hidden, _, _, latent = self.representation.local_step(embed.float(), agent_state, sample=False)
             sample = self.act(latent, deterministic)

@@ -45,7 +45,7 @@ def _gaussian(params: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
     return mean, F.softplus(raw_std) + MIN_STD
 
 
-def _mlp(in_features: int, hidden: int, out_features: int, layers: int = 2) -> nn.Sequential:
+def layer_norm_mlp(in_features: int, hidden: int, out_features: int, layers: int = 2) -> nn.Sequential:
     modules: list[nn.Module] = []
     last = in_features
     for _ in range(layers):
@@ -136,8 +136,8 @@ class RepresentationModel(nn.Module):
         self.encoder: AgentEncoder = make_agent_encoder(policy_type, observation_space, n_agents, embed_dim, shared)
         self.gru = AgentGRUCell(n_agents, local_dim + action_dim, hidden_dim, shared)
         self.local_head = AgentMLP(n_agents, hidden_dim + embed_dim, [mlp_dim], 2 * local_dim, nn.ELU, shared)
-        self.vae_encoder = _mlp(n_agents * local_dim, mlp_dim, 2 * global_dim)
-        self.vae_decoder = _mlp(global_dim, mlp_dim, n_agents * local_dim)
+        self.vae_encoder = layer_norm_mlp(n_agents * local_dim, mlp_dim, 2 * global_dim)
+        self.vae_decoder = layer_norm_mlp(global_dim, mlp_dim, n_agents * local_dim)
 
     def initial_state(self, batch: int, device: th.device) -> AgentState:
         n = self.n_agents
@@ -219,13 +219,13 @@ class LatentWorld(nn.Module):
     ) -> None:
         super().__init__()
         self.n_agents = n_agents
-        self.transition = _mlp(global_dim + n_agents * action_dim, mlp_dim, 2 * global_dim)
-        self.reward = _mlp(global_dim, mlp_dim, n_agents)
-        self.continuation = _mlp(global_dim, mlp_dim, 1)
+        self.transition = layer_norm_mlp(global_dim + n_agents * action_dim, mlp_dim, 2 * global_dim)
+        self.reward = layer_norm_mlp(global_dim, mlp_dim, n_agents)
+        self.continuation = layer_norm_mlp(global_dim, mlp_dim, 1)
         self.contrastive = decoder_target is None
         if self.contrastive:
-            self.state_projection = _mlp(global_dim, mlp_dim, contrast_dim, layers=1)
-            self.obs_projection = _mlp(n_agents * embed_dim, mlp_dim, contrast_dim, layers=1)
+            self.state_projection = layer_norm_mlp(global_dim, mlp_dim, contrast_dim, layers=1)
+            self.obs_projection = layer_norm_mlp(n_agents * embed_dim, mlp_dim, contrast_dim, layers=1)
         else:
             assert decoder_target is not None
             self.decoder = ObservationDecoder(decoder_target, n_agents, hidden_dim + local_dim, mlp_dim)
@@ -269,7 +269,7 @@ class ObservationDecoder(nn.Module):
                 nn.ConvTranspose2d(32, channels, 4, 2, 1),
             )  # fmt: skip
         else:
-            self.mlp = _mlp(in_features + n_agents, mlp_dim, int(th.tensor(self.obs_shape).prod()))
+            self.mlp = layer_norm_mlp(in_features + n_agents, mlp_dim, int(th.tensor(self.obs_shape).prod()))
 
     def forward(self, features: th.Tensor) -> th.Tensor:
         """``(..., n, in) -> (..., n, *obs_shape)`` in [0, 1] units for pixels."""

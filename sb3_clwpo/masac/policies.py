@@ -10,17 +10,16 @@ from typing import Any
 
 import torch as th
 from gymnasium import spaces
-from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
 
 from sb3_clwpo.common.distributions import ActionSample, CategoricalHead, make_action_head
 from sb3_clwpo.common.encoders import make_agent_encoder
 from sb3_clwpo.common.layers import AgentMLP
-from sb3_clwpo.common.precision import autocast
+from sb3_clwpo.common.policies import MultiAgentPolicy
 from sb3_clwpo.common.soft_actor_critic import JointCritic
 
 
-class MASACPolicy(BasePolicy):
+class MASACPolicy(MultiAgentPolicy):
     """
     The MASAC agent: encoders, actors and critics of every agent.
 
@@ -99,9 +98,6 @@ class MASACPolicy(BasePolicy):
         return data
 
     # --- networks -----------------------------------------------------------------------------
-    def autocast(self) -> Any:
-        return autocast(self.device, self.mixed_precision)
-
     def encode(self, obs: th.Tensor) -> th.Tensor:
         """``(..., n, *obs_shape)`` -> ``(..., n, F)`` fp32 features."""
         with self.autocast():
@@ -113,28 +109,13 @@ class MASACPolicy(BasePolicy):
             params = self.actor(features)
         return self.head.sample(params, deterministic)
 
-    def q_values(self, state: th.Tensor, actions: th.Tensor, own_actions: th.Tensor | None = None) -> list[th.Tensor]:
-        """Twin Q of every agent on the joint state ``(B, n * F)`` (all agents' features)."""
-        with self.autocast():
-            return [q.float() for q in self.critic(state, actions, own_actions)]
-
-    def target_q_values(self, state: th.Tensor, actions: th.Tensor, own_actions: th.Tensor | None = None) -> list[th.Tensor]:
-        with self.autocast():
-            return [q.float() for q in self.critic_target(state, actions, own_actions)]
-
     # --- SB3 interface ------------------------------------------------------------------------
     def forward(self, obs: PyTorchObs, deterministic: bool = False) -> th.Tensor:
         return self._predict(obs, deterministic)
 
     def _predict(self, observation: PyTorchObs, deterministic: bool = False) -> th.Tensor:
-        obs = observation
-        assert isinstance(obs, th.Tensor)
-        if obs.shape[0] % self.n_agents != 0:
-            raise ValueError(
-                f"predict got {obs.shape[0]} observations; it needs all agents of each env copy "
-                f"(a multiple of n_agents={self.n_agents}, flat index copy * n_agents + agent)."
-            )
-        obs = obs.reshape(-1, self.n_agents, *obs.shape[1:])
+        assert isinstance(observation, th.Tensor)
+        obs = self.group_by_copy(observation)
         sample = self.act(self.encode(obs), deterministic)
         return sample.action.reshape(-1, *sample.action.shape[2:])
 
