@@ -25,8 +25,3 @@ class MultiAgentSequenceSamples(NamedTuple):
     terminated: th.Tensor  # (B, T) float32
     truncated: th.Tensor  # (B, T) float32
 
-
-class RecurrentState(NamedTuple):
-    """Per flat env index recurrent state returned by ``predict`` (CLWPO's GRU state; empty for MASAC)."""
-
-    hidden: th.Tensor
