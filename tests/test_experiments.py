@@ -112,6 +112,13 @@ def test_train_writes_the_run_folder(tmp_path: Path, algo: str) -> None:
     config = yaml.safe_load((path / "config.yml").read_text())
     assert (config["algo"], config["task"], config["seed"], config["episodes"]) == (algo, "pistonball_5", 1, 3)
     assert config["hyperparams"]["env"] == {"n_envs": 1, "frame_stack": 2, "image_size": 36, "max_cycles": 15}
+    # Defaults the yml file does not mention are recorded too.
+    settings = config["effective_settings"]
+    assert settings["gamma"] == 0.99
+    if algo != "ppo":
+        assert settings["learning_starts"] == TINY[algo]["learning_starts"]
+    if algo == "clwpo":
+        assert settings["seq_len"] == TINY["clwpo"]["seq_len"] and settings["rollout_length"] == "adaptive"
     command = (path / "command.txt").read_text()
     assert "-m sb3_clwpo.experiments train --algo " + algo in command and "max_cycles:15" in command
     evaluations = np.load(path / "evaluations.npz")

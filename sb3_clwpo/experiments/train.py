@@ -89,6 +89,26 @@ def _final_evaluation(callback: TeamEvalCallback, model: BaseAlgorithm) -> None:
     )
 
 
+def effective_settings(model: BaseAlgorithm) -> dict[str, Any]:
+    """
+    Every constructor argument of ``model`` as the model holds it after construction, defaults included,
+    so that ``config.yml`` records the whole configuration and not only what the yml file overrode.
+    Values YAML cannot hold (schedules, classes) are written as their ``repr``.
+    """
+    skipped = {"self", "policy", "env", "_init_setup_model", "verbose", "device"}
+    settings: dict[str, Any] = {}
+    for name in inspect.signature(type(model).__init__).parameters:
+        if name in skipped or not hasattr(model, name):
+            continue
+        value = getattr(model, name)
+        try:
+            yaml.safe_dump(value)
+        except yaml.YAMLError:
+            value = repr(value)
+        settings[name] = value
+    return settings
+
+
 def _logger_formats() -> list[str]:
     # tensorboard is in the `experiments` extra; without it the run still logs SB3's progress.csv.
     if importlib.util.find_spec("tensorboard") is not None:
@@ -175,6 +195,8 @@ def train(
             counter = TeamEpisodeLogger(csv_path)
             callbacks = [counter, StopTrainingOnTeamEpisodes(episodes)]
         model = spec.make_model(env, algo_kwargs, seed=seed, verbose=verbose)
+        config["effective_settings"] = effective_settings(model)
+        (path / runs.CONFIG).write_text(yaml.safe_dump(config, sort_keys=False))
         formats = (["stdout"] if verbose >= 1 else []) + _logger_formats()
         model.set_logger(configure(str(path / runs.TENSORBOARD), formats))
         eval_callback = TeamEvalCallback(eval_env, log_path=str(path), verbose=0, **eval_kwargs)
