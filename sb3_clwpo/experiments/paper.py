@@ -42,10 +42,12 @@ DEFAULT_TARGETS = {"pistonball_5": 31.0, "pistonball_6": 31.0, "pistonball": 31.
 TARGET_WINDOW = 50
 
 
-def task_label(task: str) -> str:
-    """``"Cooperative Pong (↑)"``: the paper's name with the better direction of episode steps."""
-    arrow = "↑" if task in HIGHER_IS_BETTER else "↓"
-    return f"{TASK_NAMES.get(task, task)} ({arrow})"
+def task_label(task: str, steps_direction: bool = True) -> str:
+    """``"Cooperative Pong (↑)"``: the paper's name, with the better direction of episode steps for tables."""
+    name = TASK_NAMES.get(task, task)
+    if not steps_direction:
+        return name
+    return f"{name} ({'↑' if task in HIGHER_IS_BETTER else '↓'})"
 
 
 def task_sort_key(task: str) -> tuple[int, str]:

@@ -81,7 +81,7 @@ def plot_panels(curves: Mapping[str, Mapping[str, Curve]], path: str | Path, tit
             seeds = int(curve.n_seeds.max())
             (line,) = ax.plot(curve.episodes, curve.mean, label=f"{label(algo)} ({seeds} seed{'s' * (seeds > 1)})")
             ax.fill_between(curve.episodes, curve.mean - curve.sem, curve.mean + curve.sem, color=line.get_color(), alpha=0.25)
-        ax.set_title(task_label(task))
+        ax.set_title(task_label(task, steps_direction=False))  # returns: higher is better on every task
         ax.set_xlabel("Training episodes")
         ax.grid(alpha=0.3)
         ax.legend(fontsize="small")
