@@ -36,6 +36,11 @@ from supersuit.vector.multiproc_vec import decompress_info
 
 ParallelEnvFactory = Callable[..., ParallelEnv]
 
+# PettingZoo 1.27's butterfly envs only redraw their screen, which is what their observations are cut
+# from, when a render mode is set: with the default render_mode=None every observation after reset is
+# the same frame. "rgb_array" redraws off-screen (no window) so observations follow the game.
+PIXEL_RENDER_MODE = "rgb_array"
+
 
 class MultiAgentLayout(NamedTuple):
     """What an algorithm needs to know about a multi-agent env; saved with models to check ``load``."""
@@ -54,6 +59,7 @@ def _pistonball(n_pistons: int) -> ParallelEnvFactory:
 
         # The paper's setting: discrete actions by default and 125 cycles.
         kwargs.setdefault("max_cycles", 125)
+        kwargs.setdefault("render_mode", PIXEL_RENDER_MODE)
         return pistonball_v6.parallel_env(n_pistons=n_pistons, continuous=continuous, **kwargs)
 
     return factory
@@ -63,6 +69,7 @@ def _cooperative_pong(continuous: bool = False, **kwargs: Any) -> ParallelEnv:
     from pettingzoo.butterfly import cooperative_pong_v6
 
     _no_continuous("cooperative_pong", continuous)
+    kwargs.setdefault("render_mode", PIXEL_RENDER_MODE)
     return cooperative_pong_v6.parallel_env(**kwargs)
 
 
