@@ -521,3 +521,25 @@ def test_user_factory_gets_continuous_only_when_asked(make) -> None:
     make(factory)
     make(factory, continuous=True)
     assert received == [{}, {"continuous": True}]
+
+
+def _pixels_changed_per_step(env: MultiAgentVecEnv, steps: int = 5) -> list[int]:
+    try:
+        previous = env.reset()
+        changed = []
+        for _ in range(steps):
+            obs, _, _, _ = env.step(np.array([env.action_space.sample() for _ in range(env.num_envs)]))
+            changed.append(int((obs != previous).sum()))
+            previous = obs
+        return changed
+    finally:
+        env.close()
+
+
+@pytest.mark.parametrize("task", ["pistonball_5", "cooperative_pong"])
+def test_pixel_observations_follow_the_game(task: str) -> None:
+    """PettingZoo 1.27's butterfly envs redraw only with a render mode; without it every frame is the reset frame."""
+    assert min(_pixels_changed_per_step(make_vec_env(task, n_envs=1, seed=0, image_size=36))) > 0
+    # The bug this guards against: PettingZoo's default render_mode=None freezes the observations.
+    frozen = _pixels_changed_per_step(make_vec_env(task, n_envs=1, seed=0, image_size=36, render_mode=None))
+    assert frozen[1:] == [0] * (len(frozen) - 1)
