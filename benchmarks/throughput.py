@@ -110,6 +110,18 @@ ALGOS: dict[str, Callable[..., Any]] = {
 }
 
 
+def cpu_description() -> str:
+    """The CPU model and whether it has AMX / AVX512-BF16 (what bf16 autocast speed depends on)."""
+    try:
+        with open("/proc/cpuinfo") as file:
+            info = file.read()
+    except OSError:
+        return platform.processor() or platform.machine()
+    model = next((line.split(":", 1)[1].strip() for line in info.splitlines() if line.startswith("model name")), "?")
+    flags = next((line.split(":", 1)[1].split() for line in info.splitlines() if line.startswith("flags")), [])
+    return f"{model}, amx_bf16={'amx_bf16' in flags}, avx512_bf16={'avx512_bf16' in flags}"
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--algos", nargs="+", default=list(ALGOS), choices=list(ALGOS))
@@ -125,7 +137,7 @@ def main() -> None:
 
     header = [
         f"$ python {' '.join(sys.argv)}",
-        f"machine: {platform.processor() or platform.machine()}, {th.get_num_threads()} torch threads, torch {th.__version__}",
+        f"machine: {cpu_description()}, {th.get_num_threads()} torch threads, torch {th.__version__}",
         f"task {TASK}, {args.n_envs} copies x 5 agents, {args.image_size}px gray, frame_stack {args.frame_stack}",
         "",
         f"{'algo':<8} {'agent-steps/s':>14} {'s/update bf16':>14} {'s/update fp32':>14} {'fp32/bf16':>10}",
