@@ -19,6 +19,17 @@ def _off_diagonal(n_agents: int, device: th.device) -> th.Tensor:
     return ~th.eye(n_agents, dtype=th.bool, device=device)
 
 
+def _check_pair_shapes(policy: th.Tensor, model: th.Tensor, policy_name: str, model_name: str, last: str) -> None:
+    """``policy`` must be ``(B, n, k)`` and ``model`` ``(B, n, n, k)`` (agent i's model of teammate j)."""
+    if policy.dim() != 3:
+        raise ValueError(f"{policy_name} must be (B, n, {last}), got {tuple(policy.shape)}.")
+    batch, n_agents, width = policy.shape
+    if model.shape != (batch, n_agents, n_agents, width):
+        raise ValueError(
+            f"{model_name} must be (B, n, n, {last}) = {(batch, n_agents, n_agents, width)}, got {tuple(model.shape)}."
+        )
+
+
 def discrete_teammate_error(policy_probs: th.Tensor, model_probs: th.Tensor) -> th.Tensor:
     """
     Error of every agent's teammate models for discrete actions (Eq. 8): the mean total-variation distance
@@ -32,13 +43,8 @@ def discrete_teammate_error(policy_probs: th.Tensor, model_probs: th.Tensor) -> 
         ``[b, i, j, :]``; the diagonal ``[b, i, i, :]`` is ignored
     :return: ``errors[i, j]`` averaged over ``B``, shape ``(n, n)``, zero on the diagonal
     """
-    if policy_probs.dim() != 3:
-        raise ValueError(f"policy_probs must be (B, n, A), got {tuple(policy_probs.shape)}.")
-    batch, n_agents, n_actions = policy_probs.shape
-    if model_probs.shape != (batch, n_agents, n_agents, n_actions):
-        raise ValueError(
-            f"model_probs must be (B, n, n, A) = {(batch, n_agents, n_agents, n_actions)}, got {tuple(model_probs.shape)}."
-        )
+    _check_pair_shapes(policy_probs, model_probs, "policy_probs", "model_probs", "A")
+    n_agents = policy_probs.shape[1]
     # policy_probs[:, None] puts teammate j's policy on the last agent axis, against model [b, i, j].
     total_variation = 0.5 * (policy_probs.float().unsqueeze(1) - model_probs.float()).abs().sum(dim=-1)
     return total_variation.mean(dim=0) * _off_diagonal(n_agents, policy_probs.device)
@@ -57,13 +63,8 @@ def continuous_teammate_error(policy_actions: th.Tensor, model_actions: th.Tenso
         ``[b, i, j, :]``; the diagonal is ignored
     :return: ``errors[i, j]`` averaged over ``B``, shape ``(n, n)``, zero on the diagonal
     """
-    if policy_actions.dim() != 3:
-        raise ValueError(f"policy_actions must be (B, n, d), got {tuple(policy_actions.shape)}.")
+    _check_pair_shapes(policy_actions, model_actions, "policy_actions", "model_actions", "d")
     batch, n_agents, act_dim = policy_actions.shape
-    if model_actions.shape != (batch, n_agents, n_agents, act_dim):
-        raise ValueError(
-            f"model_actions must be (B, n, n, d) = {(batch, n_agents, n_agents, act_dim)}, got {tuple(model_actions.shape)}."
-        )
     target = policy_actions.float().unsqueeze(1).expand(batch, n_agents, n_agents, act_dim)
     huber = F.smooth_l1_loss(model_actions.float(), target, reduction="none", beta=1.0).sum(dim=-1)
     return huber.mean(dim=0) * _off_diagonal(n_agents, policy_actions.device)
