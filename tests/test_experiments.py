@@ -175,12 +175,16 @@ def test_shipped_protocols() -> None:
     assert len(paper) == 5 * 4 * 5 and {job.episodes for job in paper} == {2000}
     assert {job.algo for job in paper} == {"clwpo", "masac", "clwpo_rec_obs", "clwpo_fixed_roll", "clwpo_image"}
     cpu = load_sweep("cpu")
-    assert len(cpu) == 3 * 2 * 3 and {job.episodes for job in cpu} == {300}
+    assert len(cpu) == 3 * 2 * 3 and {job.episodes for job in cpu} == {1000}
     assert {job.algo for job in cpu} == {"clwpo", "masac", "ppo"} and {job.task for job in cpu} == {
         "pistonball_5",
         "cooperative_pong",
     }
     assert [job.seed for job in cpu] == sorted(job.seed for job in cpu)  # seed by seed
+    # The timing pilot is the cpu protocol's seed 0 at 300 episodes.
+    pilot = load_sweep("cpu_pilot")
+    assert [(job.algo, job.task, job.seed) for job in pilot] == [(job.algo, job.task, job.seed) for job in cpu[:6]]
+    assert {job.episodes for job in pilot} == {300}
 
 
 def test_sweep_skips_finished_runs_and_restarts_cut_off_ones(tmp_path: Path) -> None:

@@ -1,14 +1,17 @@
 # A protocol that fits the 2-core CPU machines: two tasks, 3 seeds, CLWPO, MASAC and SB3 PPO with
 # parameter sharing (the outside reference), each at its default settings (hyperparams/<algo>.yml).
 #
-#     python -m sb3_clwpo.experiments sweep cpu --log-folder logs/cpu
-#     python -m sb3_clwpo.experiments table --log-folder logs/cpu --at 100,300
+#     python -m sb3_clwpo.experiments sweep cpu --log-folder benchmarks/results/cpu
+#     python -m sb3_clwpo.experiments table --log-folder benchmarks/results/cpu --at 250,500,1000
 #
-# Episodes per run: 300, the minimum the protocol allows. Runs of 45 minutes could not be timed while
-# this file was written; the lead states the measured wall-clock time per run (each run's `done` file
-# and the `wall_seconds` column of its episodes.csv record it). Cooperative pong episodes last up to
-# 900 steps against 125 on pistonball, so its runs take longer for the same number of episodes.
-episodes: 300
+# Episodes per run: 1000, the paper's first Table 1 mark, so the table has the paper's numbers beside
+# ours. The number comes from the `cpu_pilot` protocol (300 episodes, seed 0, committed in
+# benchmarks/results/cpu_pilot): the slowest run, MASAC on pistonball_5, took 836 s for 300 episodes
+# and 2.3 s per episode over its last 100, so 1000 episodes take about 41 minutes; CLWPO about 31,
+# PPO about 8. Cooperative pong episodes grow with skill (up to 900 steps against 125 on pistonball):
+# its pilot runs took 1.0-1.8 s per episode at the end, so 1000 episodes fit in about 45 minutes while
+# the mean episode stays under about 150 steps, and take longer when a policy plays that well.
+episodes: 1000
 seeds: [0, 1, 2]
 algos: [clwpo, masac, ppo]
 tasks: [pistonball_5, cooperative_pong]

@@ -1,0 +1,8 @@
+# The timing pilot of the `cpu` protocol: every run of `cpu` on seed 0 only, at 300 episodes (the
+# fewest the protocol allows). Its wall-clock times set the `cpu` protocol's episode count.
+#
+#     python -m sb3_clwpo.experiments sweep cpu_pilot --log-folder benchmarks/results/cpu_pilot
+episodes: 300
+seeds: [0]
+algos: [clwpo, masac, ppo]
+tasks: [pistonball_5, cooperative_pong]
