@@ -5,7 +5,7 @@ import pytest
 import torch as th
 
 from sb3_clwpo import CLWPO
-from sb3_clwpo.clwpo.cvb import standard_normal_kl
+from sb3_clwpo.clwpo.cvb import info_nce, standard_normal_kl
 from sb3_clwpo.clwpo.imagination import imagination_actor_loss, imagine
 from sb3_clwpo.clwpo.latent_world_loss import cvb_loss
 from sb3_clwpo.clwpo.teammate_models import teammate_loss
@@ -66,6 +66,25 @@ def test_cvb_terms_match_their_definitions(trained: CLWPO) -> None:
     expected = loss.contrastive + loss.reward + loss.continuation + 0.5 * loss.kl + 0.25 * loss.vae_kl + loss.vae_rec
     th.testing.assert_close(loss.total, expected)
     assert float(loss.kl.detach()) >= 1.0 - 1e-6  # free nats floor
+
+
+def test_contrastive_term_reads_the_noise_free_state(trained: CLWPO) -> None:
+    # InfoNCE scores the VAE encoder's mean on the local means (policy_global) against the centred
+    # observation embeddings: it is the same for two posterior passes with different sampling noise,
+    # and matches info_nce on those inputs.
+    policy = trained.policy
+    data = trained.replay_buffer.sample(4, seq_len=5)
+    prev_actions = policy.head.encode(data.actions)
+    terms = []
+    for seed in (1, 2):
+        th.manual_seed(seed)
+        post = policy.representation.observe(data.observations, prev_actions, data.is_first)
+        terms.append(cvb_loss(policy.representation, policy.world, post, data, prev_actions))
+    assert not th.allclose(terms[0].vae_rec, terms[1].vae_rec)  # the samples did differ
+    th.testing.assert_close(terms[0].contrastive, terms[1].contrastive)
+    anchors = policy.world.state_projection(post.policy_global).flatten(0, 1)
+    candidates = policy.world.obs_projection(post.embed.flatten(-2)).flatten(0, 1)
+    th.testing.assert_close(terms[1].contrastive, info_nce(anchors, candidates)[0])
 
 
 def test_symlog_reward_scale() -> None:

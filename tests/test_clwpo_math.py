@@ -102,7 +102,7 @@ def test_info_nce_hand_computation() -> None:
     # row 1: [2 * 0.96, 2 * 0.8] = [1.92, 1.6]        (off-diagonal largest: wrong)
     anchors = th.tensor([[1.0, 0.0], [0.8, 0.6]]) * th.tensor([[3.0], [0.5]])
     candidates = th.tensor([[0.6, 0.8], [0.28, 0.96]])
-    loss, accuracy = info_nce(anchors, candidates, temperature=0.5)
+    loss, accuracy = info_nce(anchors, candidates, temperature=0.5, center=False)
     row_0 = -(1.2 - math.log(math.exp(1.2) + math.exp(0.56)))
     row_1 = -(1.6 - math.log(math.exp(1.92) + math.exp(1.6)))
     assert loss.item() == pytest.approx((row_0 + row_1) / 2, rel=1e-5)
@@ -112,10 +112,31 @@ def test_info_nce_hand_computation() -> None:
     column_1 = -(1.6 - math.log(math.exp(0.56) + math.exp(1.6)))
     assert abs((column_0 + column_1) / 2 - (row_0 + row_1) / 2) > 0.05
     # Accuracy counts rows: here both rows are right (0.6 > 0, 0.96 > 0.936) but column 0 is not (0.936 > 0.6).
-    loss, accuracy = info_nce(th.tensor([[1.0, 0.0], [0.28, 0.96]]), th.tensor([[0.6, 0.8], [0.0, 1.0]]), temperature=1.0)
+    anchors, candidates = th.tensor([[1.0, 0.0], [0.28, 0.96]]), th.tensor([[0.6, 0.8], [0.0, 1.0]])
+    loss, accuracy = info_nce(anchors, candidates, temperature=1.0, center=False)
     assert accuracy.item() == 1.0
     expected = (math.log(1 + math.exp(-0.6)) + math.log(1 + math.exp(-0.024))) / 2
     assert loss.item() == pytest.approx(expected, rel=1e-5)
+
+
+def test_info_nce_centres_on_the_batch_mean() -> None:
+    # Two latents and two observations that differ only around a large shared offset, as frames of one
+    # task do. Centred: a = (+-0.5, -+0.5), c likewise, so the cosines are +-1 and the logits [[1, -1], [-1, 1]].
+    anchors = th.tensor([[6.0, 5.0], [5.0, 6.0]])
+    candidates = th.tensor([[10.0, 9.0], [9.0, 10.0]])
+    loss, accuracy = info_nce(anchors, candidates, temperature=1.0)
+    assert loss.item() == pytest.approx(math.log(1 + math.exp(-2.0)), rel=1e-5)
+    assert accuracy.item() == 1.0
+    # Uncentred, every cosine is about 0.99 and the loss is stuck near ln 2 (chance for N = 2).
+    uncentred, _ = info_nce(anchors, candidates, temperature=1.0, center=False)
+
+    def cos(u: th.Tensor, v: th.Tensor) -> float:
+        return float(u @ v / (u.norm() * v.norm()))
+
+    row_0 = math.log(1 + math.exp(cos(anchors[0], candidates[1]) - cos(anchors[0], candidates[0])))
+    row_1 = math.log(1 + math.exp(cos(anchors[1], candidates[0]) - cos(anchors[1], candidates[1])))
+    assert uncentred.item() == pytest.approx((row_0 + row_1) / 2, rel=1e-5)
+    assert uncentred.item() > math.log(2) - 0.02
 
 
 def test_info_nce_aligned_and_shuffled() -> None:
@@ -142,7 +163,8 @@ def test_info_nce_positives_on_diagonal_and_gradients() -> None:
 
 def test_info_nce_fp32_under_bf16_autocast() -> None:
     anchors, candidates = _leaf(16, 8, seed=13).detach(), _leaf(16, 8, seed=14).detach()
-    logits = F.normalize(anchors, dim=-1) @ F.normalize(candidates, dim=-1).T / 0.05  # fp32 reference
+    centred = anchors - anchors.mean(0), candidates - candidates.mean(0)
+    logits = F.normalize(centred[0], dim=-1) @ F.normalize(centred[1], dim=-1).T / 0.05  # fp32 reference
     expected = F.cross_entropy(logits, th.arange(16))
     with th.autocast(device_type="cpu", dtype=th.bfloat16):
         loss, _ = info_nce(anchors, candidates, temperature=0.05)

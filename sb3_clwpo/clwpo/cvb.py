@@ -91,20 +91,27 @@ def balanced_kl(
     return balance * kl_prior.clamp(min=free_nats) + (1.0 - balance) * kl_post.clamp(min=free_nats)
 
 
-def info_nce(anchors: th.Tensor, candidates: th.Tensor, temperature: float = 0.1) -> tuple[th.Tensor, th.Tensor]:
+def info_nce(
+    anchors: th.Tensor, candidates: th.Tensor, temperature: float = 0.1, center: bool = True
+) -> tuple[th.Tensor, th.Tensor]:
     """
     The contrastive term of Eq. 7, ``ln p(s_t | o_t) - ln sum_o' p(s_t | o')``, as an InfoNCE loss with in-batch negatives.
 
-    Both inputs are L2-normalised, so the score of a pair is its cosine similarity divided by
-    ``temperature``: ``logits = anchors @ candidates.T / temperature``. Row ``k`` holds the scores of
-    latent ``k`` against every observation of the batch and its positive is column ``k``; the softmax runs
-    along the row, i.e. the normalisation is over the observations ``o'`` for a fixed latent ``s_t``, as in
-    Eq. 7. The loss is the mean cross-entropy of the rows (the negated bound term, to minimise).
+    Both inputs are centred on their batch mean (``center``) and L2-normalised, so the score of a pair is
+    its cosine similarity divided by ``temperature``: ``logits = anchors @ candidates.T / temperature``.
+    Row ``k`` holds the scores of latent ``k`` against every observation of the batch and its positive is
+    column ``k``; the softmax runs along the row, i.e. the normalisation is over the observations ``o'``
+    for a fixed latent ``s_t``, as in Eq. 7. The loss is the mean cross-entropy of the rows (the negated
+    bound term, to minimise).
 
     :param anchors: Projections of the global latents ``s_t`` (Eq. 7), shape ``(N, D)``
     :param candidates: Embeddings of the joint observations ``o_t`` (Eq. 7), shape ``(N, D)``; row ``k``
         is the observation that produced latent ``k``
     :param temperature: Softmax temperature, ``> 0``
+    :param center: Subtract each input's batch mean before normalising. Pixel frames of one task share
+        most of their pixels, so uncentred embeddings of different observations have cosine similarities
+        of about 0.99 and every row's logits are nearly equal: the loss then sits at ``ln N`` with too
+        little gradient to leave it (measured on pistonball_5, ``benchmarks/results/infonce_probe.txt``)
     :return: ``(loss, accuracy)``: the mean cross-entropy (differentiable) and the fraction of rows whose
         largest score is the diagonal (detached, a diagnostic of how well the latents identify observations)
     """
@@ -120,8 +127,12 @@ def info_nce(anchors: th.Tensor, candidates: th.Tensor, temperature: float = 0.1
     # Autocast would run the matmul in bf16 even on fp32 inputs; with a small temperature the rounding
     # of the cosine similarities (about 3 significant digits) is amplified into the logits.
     with th.autocast(device_type=anchors.device.type, enabled=False):
-        anchors = F.normalize(anchors.float(), dim=-1)
-        candidates = F.normalize(candidates.float(), dim=-1)
+        anchors, candidates = anchors.float(), candidates.float()
+        if center:
+            anchors = anchors - anchors.mean(dim=0, keepdim=True)
+            candidates = candidates - candidates.mean(dim=0, keepdim=True)
+        anchors = F.normalize(anchors, dim=-1)
+        candidates = F.normalize(candidates, dim=-1)
         logits = anchors @ candidates.T / temperature
         labels = th.arange(logits.shape[0], device=logits.device)
         loss = F.cross_entropy(logits, labels)

@@ -4,8 +4,9 @@ The CVB objective of Eq. 7 on one posterior pass, and the teammate-model loss of
 ``cvb_loss`` combines the terms of ``cvb.py`` over ``(B, T)`` windows (row layout of
 ``MultiAgentSequenceSamples``: row ``t`` holds ``o_t``, ``a_{t-1}``, ``r_t`` and the flags of ``o_t``):
 
-- contrastive: InfoNCE between ``s_t`` and the joint observation embedding of ``o_t``, the other
-  ``B * T - 1`` rows of the batch as negatives (or, with ``contrastive=False``, pixel reconstruction);
+- contrastive: InfoNCE between the noise-free ``s_t`` (``Posterior.policy_global``) and the joint
+  observation embedding of ``o_t``, the other ``B * T - 1`` rows of the batch as negatives, both centred
+  on the batch mean (or, with ``contrastive=False``, pixel reconstruction);
 - reward: Gaussian log-likelihood (unit variance) of ``symlog(r_t)`` given ``s_t``, per agent, on rows that
   are not episode starts (their reward slot is empty); the symlog scale (DreamerV3) keeps pistonball's
   heavy-tailed rewards (std ~7, tails of +-45 per agent and step) from swamping the other terms;
@@ -54,6 +55,8 @@ def cvb_loss(
     free_nats: float = 1.0,
     vae_kl_scale: float = 0.1,
     temperature: float = 0.1,
+    center: bool = True,
+    noise_free_anchor: bool = True,
 ) -> CVBLoss:
     """
     Eq. 7 over a window batch.
@@ -68,13 +71,20 @@ def cvb_loss(
     :param free_nats: Free nats of the transition KL
     :param vae_kl_scale: Weight of the VAE KL
     :param temperature: InfoNCE temperature
+    :param center: Centre InfoNCE's inputs on their batch mean (see ``info_nce``)
+    :param noise_free_anchor: Score ``Posterior.policy_global`` in InfoNCE; False scores the sample ``s_t``
+        (both settings are kept for ``benchmarks/infonce_probe.py``, which measures why the default is True)
     """
     global_latent = posterior.global_latent
     not_first = 1.0 - data.is_first
     if world.contrastive:
-        anchors = world.state_projection(global_latent).flatten(0, 1)
+        # The anchor is the noise-free s_t (the VAE encoder's mean on the local means): the two sampling
+        # steps' noise (std ~0.7 at the start) buries the small differences between frames of one task, and
+        # InfoNCE on samples stays at ln N (benchmarks/results/infonce_probe.txt).
+        anchor = posterior.policy_global if noise_free_anchor else global_latent
+        anchors = world.state_projection(anchor).flatten(0, 1)
         candidates = world.obs_projection(posterior.embed.flatten(-2)).flatten(0, 1)
-        contrastive, accuracy = info_nce(anchors, candidates, temperature)
+        contrastive, accuracy = info_nce(anchors, candidates, temperature, center)
     else:
         target = data.observations.float() * representation.encoder.scale
         prediction = world.decoder(th.cat([posterior.hidden, posterior.local], dim=-1)).float()

@@ -24,4 +24,3 @@ class MultiAgentSequenceSamples(NamedTuple):
     is_first: th.Tensor  # (B, T) float32
     terminated: th.Tensor  # (B, T) float32
     truncated: th.Tensor  # (B, T) float32
-
