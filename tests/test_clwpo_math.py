@@ -19,6 +19,7 @@ from sb3_clwpo.clwpo.adaptive_horizon import (
     fixed_rollout_length,
 )
 from sb3_clwpo.clwpo.cvb import balanced_kl, gaussian_kl, info_nce, standard_normal_kl
+from sb3_clwpo.clwpo.imagination import imagination_entropy_weight
 from sb3_clwpo.clwpo.lambda_return import lambda_returns
 
 
@@ -406,3 +407,13 @@ def test_lambda_returns_errors() -> None:
         lambda_returns(ones, values, ones, 1.5, 0.9)
     with pytest.raises(ValueError, match="lam"):
         lambda_returns(ones, values, ones, 0.9, -0.1)
+
+
+@pytest.mark.parametrize(("model_free_weight", "share"), [(1.0, 0.0), (0.0, 1.0), (0.25, 0.75), (2.0, 0.0)])
+def test_actor_entropy_weight_is_counted_once(model_free_weight: float, share: float) -> None:
+    # MASAC's term brings model_free_weight * alpha of entropy weight, imagination the rest up to alpha.
+    alpha = th.tensor([0.5, 0.2])
+    weight = imagination_entropy_weight(alpha, model_free_weight)
+    th.testing.assert_close(weight, alpha * share)
+    if model_free_weight <= 1.0:
+        th.testing.assert_close(model_free_weight * alpha + weight, alpha)

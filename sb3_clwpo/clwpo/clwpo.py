@@ -12,7 +12,12 @@ from stable_baselines3.common.type_aliases import GymEnv, Schedule
 from stable_baselines3.common.utils import polyak_update
 
 from sb3_clwpo.clwpo.adaptive_horizon import TeammateErrorTracker, adaptive_rollout_length, fixed_rollout_length
-from sb3_clwpo.clwpo.imagination import imagination_actor_loss, imagination_value_loss, imagine
+from sb3_clwpo.clwpo.imagination import (
+    imagination_actor_loss,
+    imagination_entropy_weight,
+    imagination_value_loss,
+    imagine,
+)
 from sb3_clwpo.clwpo.latent_world_loss import cvb_loss
 from sb3_clwpo.clwpo.policies import CLWPOPolicy, CnnPolicy, MlpPolicy
 from sb3_clwpo.clwpo.teammate_models import teammate_errors, teammate_loss
@@ -75,7 +80,10 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
     :param vae_kl_scale: Weight of the VAE KL in the CVB
     :param free_nats: Free nats of the transition KL
     :param error_decay: Smoothing of the teammate-model errors over updates
-    :param ent_coef: ``"auto"``, ``"auto_<init>"`` or a fixed float: per-agent temperatures (Eq. 5)
+    :param ent_coef: ``"auto"`` (learned from 1), ``"auto_<init>"`` or a fixed float: per-agent temperatures
+        (Eq. 5). The default starts them at 0.1: CLWPO updates once per ``train_freq`` env steps and Adam moves
+        ``log alpha`` by about the learning rate per update, so from 1 the policies would stay near uniform
+        for most of a 300-episode run (``benchmarks/results/clwpo_tuning``)
     :param target_entropy: ``"auto"`` or a float
     :param action_noise: Optional extra exploration noise (continuous actions)
     :param replay_buffer_class: Replay buffer class (default ``MultiAgentSequenceReplayBuffer``)
@@ -118,7 +126,7 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
         vae_kl_scale: float = 0.1,
         free_nats: float = 1.0,
         error_decay: float = 0.99,
-        ent_coef: str | float = "auto",
+        ent_coef: str | float = "auto_0.1",
         target_entropy: str | float = "auto",
         action_noise: ActionNoise | None = None,
         replay_buffer_class: type[ReplayBuffer] | None = None,
@@ -280,7 +288,7 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
         if self.imagination_batch_size is not None and self.imagination_batch_size < starts.shape[0]:
             starts = starts[th.randperm(starts.shape[0], device=starts.device)[: self.imagination_batch_size]]
         imagination = imagine(policy, starts, horizons, self.gamma, self.lam)
-        imagination_loss = imagination_actor_loss(imagination, ent_coef)
+        imagination_loss = imagination_actor_loss(imagination, imagination_entropy_weight(ent_coef, self.model_free_weight))
         actor_loss = self.model_free_weight * masac_actor_loss + imagination_loss
         self._step(policy.actor_optimizer, actor_loss, "train/actor_loss")
 

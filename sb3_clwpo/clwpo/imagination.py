@@ -97,6 +97,17 @@ def imagine(policy: "CLWPOPolicy", start: th.Tensor, horizons: th.Tensor, gamma:
     return Imagination(all_states.detach(), returns, mask, alive, th.stack(entropies))
 
 
+def imagination_entropy_weight(ent_coef: th.Tensor, model_free_weight: float) -> th.Tensor:
+    """
+    The entropy weight of the imagination actor loss: ``alpha_i * max(0, 1 - model_free_weight)``.
+
+    The MASAC term of the HPO loss already carries ``model_free_weight * alpha_i`` of entropy bonus, so the
+    actor's entropy weight is ``alpha_i`` in total (what Eq. 5 tunes) for every ``model_free_weight <= 1``:
+    all of it from MASAC at the default weight 1, all of it from imagination for CLWPO-image (weight 0).
+    """
+    return ent_coef * max(0.0, 1.0 - model_free_weight)
+
+
 def imagination_actor_loss(imagination: Imagination, ent_coef: th.Tensor) -> th.Tensor:
     """Eq. 11 as a loss: ``-sum_tau V_lambda(s_tau)`` of each agent over its ``h_i`` steps, plus its entropy bonus."""
     weights = imagination.weights * imagination.mask
