@@ -11,6 +11,8 @@
 # PPO about 8. Cooperative pong episodes grow with skill (up to 900 steps against 125 on pistonball):
 # its pilot runs took 1.0-1.8 s per episode at the end, so 1000 episodes fit in about 45 minutes while
 # the mean episode stays under about 150 steps, and take longer when a policy plays that well.
+# Measured at 1000 episodes (seed 0, benchmarks/results/cpu): MASAC 2150 s, CLWPO 972 s, PPO 305 s on
+# pistonball_5; CLWPO 1396 s on cooperative_pong.
 episodes: 1000
 seeds: [0, 1, 2]
 algos: [clwpo, masac, ppo]
