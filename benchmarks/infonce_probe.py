@@ -30,7 +30,6 @@ import torch as th
 import torch.nn.functional as F
 
 from sb3_clwpo import CLWPO, make_vec_env
-from sb3_clwpo.clwpo.latent_world_loss import cvb_loss
 
 VARIANTS = {
     "sample, uncentred": {"noise_free_anchor": False, "center": False},
@@ -42,11 +41,10 @@ VARIANTS = {
 
 def embedding_similarities(model: CLWPO, batch_size: int, seq_len: int) -> str:
     """Mean pairwise cosine similarity of the candidates (uncentred and centred) on one batch."""
-    policy = model.policy
     data = model.replay_buffer.sample(batch_size, seq_len=seq_len)
     with th.no_grad():
-        post = policy.representation.observe(data.observations, policy.head.encode(data.actions), data.is_first)
-        candidates = policy.world.obs_projection(post.embed.float().flatten(-2)).flatten(0, 1)
+        posterior, _ = model.world_model_loss(data)
+        candidates = model.policy.world.contrastive_candidates(posterior.embed)
     lines = []
     for name, values in (("uncentred", candidates), ("centred", candidates - candidates.mean(0, keepdim=True))):
         unit = F.normalize(values, dim=-1)
@@ -93,10 +91,7 @@ def main() -> None:
         start = time.perf_counter()
         for update in range(args.updates + 1):
             data = model.replay_buffer.sample(args.batch_size, seq_len=args.seq_len)
-            prev_actions = policy.head.encode(data.actions)
-            with policy.autocast():
-                posterior = policy.representation.observe(data.observations, prev_actions, data.is_first)
-            loss = cvb_loss(policy.representation, policy.world, posterior, data, prev_actions, **options)
+            _, loss = model.world_model_loss(data, **options)
             if update % args.log_every == 0:
                 print(
                     f"  {update:6d} | {loss.contrastive.item():7.4f} | {loss.contrastive_accuracy.item():8.3f} | "
@@ -104,9 +99,7 @@ def main() -> None:
                     flush=True,
                 )
             if update < args.updates:
-                policy.world_model_optimizer.zero_grad()
-                loss.total.backward()
-                policy.world_model_optimizer.step()
+                model._step(policy.world_model_optimizer, loss.total, "world_model/total")
         print(f"  {args.updates} updates in {time.perf_counter() - start:.0f} s")
 
 

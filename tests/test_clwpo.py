@@ -87,6 +87,33 @@ def test_contrastive_term_reads_the_noise_free_state(trained: CLWPO) -> None:
     th.testing.assert_close(terms[1].contrastive, info_nce(anchors, candidates)[0])
 
 
+def test_world_model_loss_is_the_cvb_with_the_models_weights(trained: CLWPO, monkeypatch: pytest.MonkeyPatch) -> None:
+    # The world-model step of _update (and the InfoNCE probe) goes through world_model_loss: one autocast
+    # representation pass and cvb_loss with the model's KL weights (not cvb_loss's defaults), which keyword
+    # options override.
+    for name, value in (("kl_scale", 0.37), ("free_nats", 0.2), ("vae_kl_scale", 0.9)):
+        monkeypatch.setattr(trained, name, value)
+    policy = trained.policy
+    data = trained.replay_buffer.sample(4, seq_len=5)
+    prev_actions = policy.head.encode(data.actions)
+    th.manual_seed(3)
+    with policy.autocast():
+        post = policy.representation.observe(data.observations, prev_actions, data.is_first)
+    expected = cvb_loss(
+        policy.representation, policy.world, post, data, prev_actions,
+        kl_scale=trained.kl_scale, free_nats=trained.free_nats, vae_kl_scale=trained.vae_kl_scale,
+    )  # fmt: skip
+    th.manual_seed(3)
+    posterior, loss = trained.world_model_loss(data)
+    th.testing.assert_close(posterior.policy_global, post.policy_global)
+    for name, value in loss._asdict().items():
+        th.testing.assert_close(value, getattr(expected, name), msg=name)
+    th.manual_seed(3)
+    _, uncentred = trained.world_model_loss(data, center=False)
+    assert not th.allclose(uncentred.contrastive, loss.contrastive)
+    th.testing.assert_close(uncentred.kl, loss.kl)
+
+
 def test_symlog_reward_scale() -> None:
     x = th.tensor([-45.0, -1.0, 0.0, 0.5, 22.6])
     th.testing.assert_close(symlog(x), th.sign(x) * th.log(1 + x.abs()))

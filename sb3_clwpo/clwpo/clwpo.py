@@ -18,9 +18,10 @@ from sb3_clwpo.clwpo.imagination import (
     imagination_value_loss,
     imagine,
 )
-from sb3_clwpo.clwpo.latent_world_loss import cvb_loss
+from sb3_clwpo.clwpo.latent_world_loss import CVBLoss, cvb_loss
 from sb3_clwpo.clwpo.policies import CLWPOPolicy, CnnPolicy, MlpPolicy
 from sb3_clwpo.clwpo.teammate_models import teammate_errors, teammate_loss
+from sb3_clwpo.clwpo.world_model import Posterior
 from sb3_clwpo.common.off_policy import MultiAgentOffPolicyAlgorithm
 from sb3_clwpo.common.soft_actor_critic import (
     make_temperatures,
@@ -235,19 +236,27 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
         polyak_update(self.critic.parameters(), self.critic_target.parameters(), self.tau)
         polyak_update(self.policy.value.parameters(), self.policy.value_target.parameters(), self.value_tau)
 
+    def world_model_loss(self, data: MultiAgentSequenceSamples, **cvb_options: Any) -> tuple[Posterior, CVBLoss]:
+        """
+        One representation pass over sampled windows and the CVB (Eq. 7) on it, before any optimizer step.
+
+        :param data: The sampled windows
+        :param cvb_options: Overrides of ``cvb_loss``'s keyword arguments (its InfoNCE variants, for
+            ``benchmarks/infonce_probe.py``); the KL weights default to this model's
+        :return: The posterior latents and the CVB terms
+        """
+        policy = self.policy
+        prev_actions = policy.head.encode(data.actions)
+        with policy.autocast():
+            posterior = policy.representation.observe(data.observations, prev_actions, data.is_first)
+        options = {"kl_scale": self.kl_scale, "free_nats": self.free_nats, "vae_kl_scale": self.vae_kl_scale, **cvb_options}
+        return posterior, cvb_loss(policy.representation, policy.world, posterior, data, prev_actions, **options)
+
     def _update(self, data: MultiAgentSequenceSamples) -> dict[str, float]:
         policy, head, n = self.policy, self.policy.head, self.n_agents
         logs: dict[str, float] = {}
-        # 1. One representation pass over the windows (posterior local and global latents).
-        prev_actions = head.encode(data.actions)
-        with policy.autocast():
-            posterior = policy.representation.observe(data.observations, prev_actions, data.is_first)
-
-        # 2. World model on the CVB (Eq. 7).
-        cvb = cvb_loss(
-            policy.representation, policy.world, posterior, data, prev_actions,
-            kl_scale=self.kl_scale, free_nats=self.free_nats, vae_kl_scale=self.vae_kl_scale,
-        )  # fmt: skip
+        # 1-2. One representation pass over the windows, then the world model on the CVB (Eq. 7).
+        posterior, cvb = self.world_model_loss(data)
         self._step(policy.world_model_optimizer, cvb.total, "world_model/total")
         for field, value in cvb._asdict().items():
             logs[f"world_model/{field}"] = float(value.detach())

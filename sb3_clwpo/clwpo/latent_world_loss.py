@@ -82,8 +82,7 @@ def cvb_loss(
         # steps' noise (std ~0.7 at the start) buries the small differences between frames of one task, and
         # InfoNCE on samples stays at ln N (benchmarks/results/infonce_probe.txt).
         anchor = posterior.policy_global if noise_free_anchor else global_latent
-        anchors = world.state_projection(anchor).flatten(0, 1)
-        candidates = world.obs_projection(posterior.embed.flatten(-2)).flatten(0, 1)
+        anchors, candidates = world.contrastive_anchors(anchor), world.contrastive_candidates(posterior.embed)
         contrastive, accuracy = info_nce(anchors, candidates, temperature, center)
     else:
         target = data.observations.float() * representation.encoder.scale

@@ -230,6 +230,14 @@ class LatentWorld(nn.Module):
             assert decoder_target is not None
             self.decoder = ObservationDecoder(decoder_target, n_agents, hidden_dim + local_dim, mlp_dim)
 
+    def contrastive_anchors(self, global_latent: th.Tensor) -> th.Tensor:
+        """InfoNCE's anchors (Eq. 7): ``(B, T, global_dim) -> (B * T, contrast_dim)``."""
+        return self.state_projection(global_latent).flatten(0, 1)
+
+    def contrastive_candidates(self, embed: th.Tensor) -> th.Tensor:
+        """InfoNCE's candidates, the joint observation embeddings: ``(B, T, n, embed_dim) -> (B * T, contrast_dim)``."""
+        return self.obs_projection(embed.flatten(-2)).flatten(0, 1)
+
     def prior(self, global_latent: th.Tensor, joint_action: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
         """``p(s_t | s_{t-1}, a_{t-1})``: mean and std. ``joint_action`` is ``(..., n, A)`` encoded."""
         return _gaussian(self.transition(th.cat([global_latent, joint_action.flatten(-2).to(global_latent.dtype)], dim=-1)))
