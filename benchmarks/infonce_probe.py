@@ -43,7 +43,7 @@ def embedding_similarities(model: CLWPO, batch_size: int, seq_len: int) -> str:
     """Mean pairwise cosine similarity of the candidates (uncentred and centred) on one batch."""
     data = model.replay_buffer.sample(batch_size, seq_len=seq_len)
     with th.no_grad():
-        posterior, _ = model.world_model_loss(data)
+        posterior, _ = model.posterior(data)
         candidates = model.policy.world.contrastive_candidates(posterior.embed)
     lines = []
     for name, values in (("uncentred", candidates), ("centred", candidates - candidates.mean(0, keepdim=True))):

@@ -109,6 +109,11 @@ def test_world_model_loss_is_the_cvb_with_the_models_weights(trained: CLWPO, mon
     for name, value in loss._asdict().items():
         th.testing.assert_close(value, getattr(expected, name), msg=name)
     th.manual_seed(3)
+    alone, encoded = trained.posterior(data)
+    th.testing.assert_close(encoded, prev_actions)
+    for name, value in alone._asdict().items():
+        th.testing.assert_close(value, getattr(post, name), msg=name)
+    th.manual_seed(3)
     _, uncentred = trained.world_model_loss(data, center=False)
     assert not th.allclose(uncentred.contrastive, loss.contrastive)
     th.testing.assert_close(uncentred.kl, loss.kl)

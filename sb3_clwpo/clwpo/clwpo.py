@@ -236,9 +236,22 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
         polyak_update(self.critic.parameters(), self.critic_target.parameters(), self.tau)
         polyak_update(self.policy.value.parameters(), self.policy.value_target.parameters(), self.value_tau)
 
+    def posterior(self, data: MultiAgentSequenceSamples) -> tuple[Posterior, th.Tensor]:
+        """
+        One representation pass (Eq. 6) over sampled windows, under the autocast that training uses.
+
+        :param data: The sampled windows
+        :return: The posterior latents and the encoded previous actions ``(B, T, n, A)`` it was given
+        """
+        policy = self.policy
+        prev_actions = policy.head.encode(data.actions)
+        with policy.autocast():
+            posterior = policy.representation.observe(data.observations, prev_actions, data.is_first)
+        return posterior, prev_actions
+
     def world_model_loss(self, data: MultiAgentSequenceSamples, **cvb_options: Any) -> tuple[Posterior, CVBLoss]:
         """
-        One representation pass over sampled windows and the CVB (Eq. 7) on it, before any optimizer step.
+        ``posterior`` and the CVB (Eq. 7) on it, before any optimizer step.
 
         :param data: The sampled windows
         :param cvb_options: Overrides of ``cvb_loss``'s keyword arguments (its InfoNCE variants, for
@@ -246,9 +259,7 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
         :return: The posterior latents and the CVB terms
         """
         policy = self.policy
-        prev_actions = policy.head.encode(data.actions)
-        with policy.autocast():
-            posterior = policy.representation.observe(data.observations, prev_actions, data.is_first)
+        posterior, prev_actions = self.posterior(data)
         options = {"kl_scale": self.kl_scale, "free_nats": self.free_nats, "vae_kl_scale": self.vae_kl_scale, **cvb_options}
         return posterior, cvb_loss(policy.representation, policy.world, posterior, data, prev_actions, **options)
 
