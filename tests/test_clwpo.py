@@ -10,6 +10,7 @@ from sb3_clwpo.clwpo.imagination import imagination_actor_loss, imagine
 from sb3_clwpo.clwpo.latent_world_loss import cvb_loss
 from sb3_clwpo.clwpo.teammate_models import teammate_loss
 from sb3_clwpo.clwpo.world_model import symexp, symlog
+from sb3_clwpo.common.type_aliases import MultiAgentSequenceSamples
 from tests.conftest import TINY_CLWPO, tiny_env
 
 
@@ -174,6 +175,53 @@ def test_gradients_flow_where_the_paper_says(trained: CLWPO) -> None:
     _zero(policy)
 
 
+def _update_gradients(
+    model: CLWPO, data: MultiAgentSequenceSamples, monkeypatch: pytest.MonkeyPatch, weight: float
+) -> dict[str, list[th.Tensor]]:
+    """The gradients each optimizer would step on in one ``_update`` (every step is a no-op, so nothing moves)."""
+    policy, seen = model.policy, {}
+    optimizers = {
+        "world_model": policy.world_model_optimizer, "critic": policy.critic_optimizer, "actor": policy.actor_optimizer,
+        "teammates": policy.teammate_optimizer, "value": policy.value_optimizer, "ent_coef": model.ent_coef_optimizer,
+    }  # fmt: skip
+
+    def recorder(name: str, optimizer: th.optim.Optimizer):
+        def step(*args, **kwargs) -> None:
+            params = [p for group in optimizer.param_groups for p in group["params"]]
+            seen[name] = [th.zeros_like(p) if p.grad is None else p.grad.clone() for p in params]
+
+        return step
+
+    for name, optimizer in optimizers.items():
+        monkeypatch.setattr(optimizer, "step", recorder(name, optimizer))
+    monkeypatch.setattr(model, "critic_representation_weight", weight)
+    th.manual_seed(5)
+    model._update(data)
+    return seen
+
+
+def test_critic_representation_weight_routes_the_td_error_into_the_representation(monkeypatch: pytest.MonkeyPatch) -> None:
+    # Weight w: the representation steps on grad(CVB) + w * grad(critic loss through s_t); the critics'
+    # gradient and every other module's are the same for every w (the value of s_t does not change).
+    # In fp32, so that the only differences between the three updates are the gradients' routes.
+    model = tiny_model(seed=1, mixed_precision=False)
+    model.learn(100)
+    data = model.replay_buffer.sample(4, seq_len=5)
+    grads = {w: _update_gradients(model, data, monkeypatch, w) for w in (0.0, 0.5, 1.0)}
+    n_representation = len(list(model.policy.representation.parameters()))
+    for name in ("critic", "teammates", "actor", "value"):
+        for g0, g1 in zip(grads[0.0][name], grads[1.0][name], strict=True):
+            th.testing.assert_close(g1, g0)
+    world_model = list(zip(*(grads[w]["world_model"] for w in (0.0, 0.5, 1.0)), strict=True))
+    representation, world = world_model[:n_representation], world_model[n_representation:]
+    for g0, g_half, g1 in world:  # the critics read the representation's s_t, never the latent world
+        th.testing.assert_close(g1, g0)
+        th.testing.assert_close(g_half, g0)
+    assert any(not th.allclose(g1, g0) for g0, _, g1 in representation)
+    for g0, g_half, g1 in representation:
+        th.testing.assert_close(g_half - g0, 0.5 * (g1 - g0), rtol=1e-4, atol=1e-6)
+
+
 def test_one_representation_pass_per_update(trained: CLWPO) -> None:
     calls = []
     handle = trained.policy.representation.encoder.register_forward_hook(lambda *args: calls.append(1))
@@ -264,6 +312,9 @@ def test_bad_arguments() -> None:
         CLWPO("CnnPolicy", env, model_free_weight=-1.0)
     with pytest.raises(ValueError, match="model_free_weight"):
         CLWPO("CnnPolicy", env, model_free_weight=float("nan"))
+    for weight in (-0.5, float("inf")):
+        with pytest.raises(ValueError, match="critic_representation_weight"):
+            CLWPO("CnnPolicy", env, critic_representation_weight=weight)
     with pytest.raises(ValueError, match="longer than an episode"):
         CLWPO("CnnPolicy", env, seq_len=17)  # max_cycles=15: 16 rows at most
     with pytest.raises(ValueError, match='Use "CnnPolicy"'):

@@ -81,6 +81,11 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
     :param vae_kl_scale: Weight of the VAE KL in the CVB
     :param free_nats: Free nats of the transition KL
     :param error_decay: Smoothing of the teammate-model errors over updates
+    :param critic_representation_weight: Weight of the critic loss (Eq. 3) in the representation model's
+        objective. 0 (the paper): the representation learns from the CVB alone and every policy loss reads
+        detached latents. Above 0 the critics' TD error also shapes the encoder, GRU and VAE encoder through
+        the noise-free ``s_t`` (as SAC-AE and CURL train their encoders, and as MASAC's encoders learn here),
+        so that the latents keep what the values depend on; the actors still read detached latents
     :param ent_coef: ``"auto"`` (learned from 1), ``"auto_<init>"`` or a fixed float: per-agent temperatures
         (Eq. 5). The default starts them at 0.1: CLWPO updates once per ``train_freq`` env steps and Adam moves
         ``log alpha`` by about the learning rate per update, so from 1 the policies would stay near uniform
@@ -127,6 +132,7 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
         vae_kl_scale: float = 0.1,
         free_nats: float = 1.0,
         error_decay: float = 0.99,
+        critic_representation_weight: float = 0.0,
         ent_coef: str | float = "auto_0.1",
         target_entropy: str | float = "auto",
         action_noise: ActionNoise | None = None,
@@ -149,6 +155,15 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
             raise ValueError(f"imagination_batch_size must be >= 1 or None, got {imagination_batch_size!r}.")
         if not (isinstance(model_free_weight, int | float) and np.isfinite(model_free_weight) and model_free_weight >= 0):
             raise ValueError(f"model_free_weight (alpha_HPO) must be a finite float >= 0, got {model_free_weight!r}.")
+        if not (
+            isinstance(critic_representation_weight, int | float)
+            and np.isfinite(critic_representation_weight)
+            and critic_representation_weight >= 0
+        ):
+            raise ValueError(
+                f"critic_representation_weight must be a finite float >= 0 (0: the paper's CVB-only representation), "
+                f"got {critic_representation_weight!r}."
+            )
         policy_kwargs = {"contrastive": contrastive, "world_model_lr": world_model_learning_rate, **(policy_kwargs or {})}
         super().__init__(
             policy,
@@ -178,6 +193,7 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
         self.rollout_length, self.rollout_k, self.model_free_weight = rollout_length, int(rollout_k), float(model_free_weight)
         self.imagination_batch_size = imagination_batch_size
         self.kl_scale, self.vae_kl_scale, self.free_nats, self.error_decay = kl_scale, vae_kl_scale, free_nats, error_decay
+        self.critic_representation_weight = float(critic_representation_weight)
         self.ent_coef, self.target_entropy = ent_coef, target_entropy
         if _init_setup_model:
             self._setup_model()
@@ -266,9 +282,12 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
     def _update(self, data: MultiAgentSequenceSamples) -> dict[str, float]:
         policy, head, n = self.policy, self.policy.head, self.n_agents
         logs: dict[str, float] = {}
-        # 1-2. One representation pass over the windows, then the world model on the CVB (Eq. 7).
+        # 1-2. One representation pass over the windows, then the world model on the CVB (Eq. 7). When the
+        # critics shape the representation, its step waits for the critic loss and takes both at once (step 4).
         posterior, cvb = self.world_model_loss(data)
-        self._step(policy.world_model_optimizer, cvb.total, "world_model/total")
+        critic_shaped = self.critic_representation_weight > 0
+        if not critic_shaped:
+            self._step(policy.world_model_optimizer, cvb.total, "world_model/total")
         for field, value in cvb._asdict().items():
             logs[f"world_model/{field}"] = float(value.detach())
 
@@ -294,11 +313,27 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
         valid = valid_rows.unsqueeze(-1).expand(-1, n)
         with th.no_grad():
             next_sample = policy.act(local_next)
+        # The TD target reads the detached s_{t+1} either way; only the critics' input s_t may carry gradient,
+        # scaled by the weight on its way into the representation (the critics' own gradient is unscaled).
+        critic_state = state
+        if critic_shaped:
+            attached = posterior.policy_global.float()[:, :-1].flatten(0, 1)
+            critic_state = state + self.critic_representation_weight * (attached - state)
         critic_loss, q_value = soft_critic_loss(
-            head, policy.q_values, policy.target_q_values, state, next_state, actions, rewards,
+            head, policy.q_values, policy.target_q_values, critic_state, next_state, actions, rewards,
             terminated, valid, next_sample, ent_coef, self.gamma,
         )  # fmt: skip
-        self._step(policy.critic_optimizer, critic_loss, "train/critic_loss")
+        if critic_shaped:
+            self._check_finite({"world_model/total": cvb.total, "train/critic_loss": critic_loss})
+            optimizers = (policy.world_model_optimizer, policy.critic_optimizer)
+            for optimizer in optimizers:
+                optimizer.zero_grad()
+            # The CVB does not reach the critics, so their gradient is the critic loss's alone, as without shaping.
+            (cvb.total + critic_loss).backward()
+            for optimizer in optimizers:
+                optimizer.step()
+        else:
+            self._step(policy.critic_optimizer, critic_loss, "train/critic_loss")
 
         # 5. HPO actor: alpha_HPO * MASAC (Eq. 2) + self-imagination (Eq. 11) from the posterior s_t.
         sample = policy.act(local_t)
