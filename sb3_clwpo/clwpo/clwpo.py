@@ -33,6 +33,12 @@ from sb3_clwpo.common.soft_actor_critic import (
 from sb3_clwpo.common.type_aliases import MultiAgentSequenceSamples
 
 
+def _check_weight(name: str, value: Any, hint: str = "") -> None:
+    """A loss weight must be a finite float >= 0."""
+    if not (isinstance(value, int | float) and np.isfinite(value) and value >= 0):
+        raise ValueError(f"{name} must be a finite float >= 0{hint}, got {value!r}.")
+
+
 class CLWPO(MultiAgentOffPolicyAlgorithm):
     """
     Contrastive Latent World for Policy Optimization (CLWPO).
@@ -153,17 +159,10 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
             raise ValueError(f"rollout_k must be an int >= 1 (imagined steps), got {rollout_k!r}.")
         if imagination_batch_size is not None and imagination_batch_size < 1:
             raise ValueError(f"imagination_batch_size must be >= 1 or None, got {imagination_batch_size!r}.")
-        if not (isinstance(model_free_weight, int | float) and np.isfinite(model_free_weight) and model_free_weight >= 0):
-            raise ValueError(f"model_free_weight (alpha_HPO) must be a finite float >= 0, got {model_free_weight!r}.")
-        if not (
-            isinstance(critic_representation_weight, int | float)
-            and np.isfinite(critic_representation_weight)
-            and critic_representation_weight >= 0
-        ):
-            raise ValueError(
-                f"critic_representation_weight must be a finite float >= 0 (0: the paper's CVB-only representation), "
-                f"got {critic_representation_weight!r}."
-            )
+        _check_weight("model_free_weight (alpha_HPO)", model_free_weight)
+        _check_weight(
+            "critic_representation_weight", critic_representation_weight, " (0: the paper's CVB-only representation)"
+        )
         policy_kwargs = {"contrastive": contrastive, "world_model_lr": world_model_learning_rate, **(policy_kwargs or {})}
         super().__init__(
             policy,
@@ -324,14 +323,9 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
             terminated, valid, next_sample, ent_coef, self.gamma,
         )  # fmt: skip
         if critic_shaped:
-            self._check_finite({"world_model/total": cvb.total, "train/critic_loss": critic_loss})
-            optimizers = (policy.world_model_optimizer, policy.critic_optimizer)
-            for optimizer in optimizers:
-                optimizer.zero_grad()
             # The CVB does not reach the critics, so their gradient is the critic loss's alone, as without shaping.
-            (cvb.total + critic_loss).backward()
-            for optimizer in optimizers:
-                optimizer.step()
+            self._check_finite({"world_model/total": cvb.total})
+            self._step((policy.world_model_optimizer, policy.critic_optimizer), cvb.total + critic_loss, "train/critic_loss")
         else:
             self._step(policy.critic_optimizer, critic_loss, "train/critic_loss")
 

@@ -298,12 +298,15 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
         """Soft target updates after each gradient step."""
         raise NotImplementedError
 
-    def _step(self, optimizer: th.optim.Optimizer, loss: th.Tensor, name: str) -> None:
-        """Check ``loss``, then one optimizer step on it."""
+    def _step(self, optimizer: th.optim.Optimizer | tuple[th.optim.Optimizer, ...], loss: th.Tensor, name: str) -> None:
+        """Check ``loss``, then one step of each optimizer on its gradient (one backward pass for all of them)."""
         self._check_finite({name: loss})
-        optimizer.zero_grad()
+        optimizers = optimizer if isinstance(optimizer, tuple) else (optimizer,)
+        for each in optimizers:
+            each.zero_grad()
         loss.backward()
-        optimizer.step()
+        for each in optimizers:
+            each.step()
 
     # The soft actor-critic algorithms' policies all have actor / critic / critic_target.
     def _create_aliases(self) -> None:
