@@ -92,6 +92,10 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
         detached latents. Above 0 the critics' TD error also shapes the encoder, GRU and VAE encoder through
         the noise-free ``s_t`` (as SAC-AE and CURL train their encoders, and as MASAC's encoders learn here),
         so that the latents keep what the values depend on; the actors still read detached latents
+    :param local_contrastive_weight: Weight of a per-agent InfoNCE term in the CVB (not in the paper,
+        ``clwpo/local_contrast.py``): each agent's noise-free local latent ``s^i_t`` against its own observation
+        embedding. 0 (the paper): only the joint InfoNCE of Eq. 7, which the union of the local latents can
+        satisfy while the latent an actor reads leaves out what it needs
     :param ent_coef: ``"auto"`` (learned from 1), ``"auto_<init>"`` or a fixed float: per-agent temperatures
         (Eq. 5). The default starts them at 0.1: CLWPO updates once per ``train_freq`` env steps and Adam moves
         ``log alpha`` by about the learning rate per update, so from 1 the policies would stay near uniform
@@ -139,6 +143,7 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
         free_nats: float = 1.0,
         error_decay: float = 0.99,
         critic_representation_weight: float = 0.0,
+        local_contrastive_weight: float = 0.0,
         ent_coef: str | float = "auto_0.1",
         target_entropy: str | float = "auto",
         action_noise: ActionNoise | None = None,
@@ -163,7 +168,13 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
         _check_weight(
             "critic_representation_weight", critic_representation_weight, " (0: the paper's CVB-only representation)"
         )
-        policy_kwargs = {"contrastive": contrastive, "world_model_lr": world_model_learning_rate, **(policy_kwargs or {})}
+        _check_weight("local_contrastive_weight", local_contrastive_weight, " (0: the paper's joint InfoNCE only)")
+        policy_kwargs = {
+            "contrastive": contrastive,
+            "local_contrastive": local_contrastive_weight > 0,
+            "world_model_lr": world_model_learning_rate,
+            **(policy_kwargs or {}),
+        }
         super().__init__(
             policy,
             env,
@@ -193,6 +204,7 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
         self.imagination_batch_size = imagination_batch_size
         self.kl_scale, self.vae_kl_scale, self.free_nats, self.error_decay = kl_scale, vae_kl_scale, free_nats, error_decay
         self.critic_representation_weight = float(critic_representation_weight)
+        self.local_contrastive_weight = float(local_contrastive_weight)
         self.ent_coef, self.target_entropy = ent_coef, target_entropy
         if _init_setup_model:
             self._setup_model()
@@ -200,6 +212,11 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
     def _setup_model(self) -> None:
         super()._setup_model()
         self._create_aliases()
+        if self.local_contrastive_weight > 0 and self.policy.world.local_state is None:
+            raise ValueError(
+                "local_contrastive_weight > 0 but policy_kwargs set local_contrastive=False: drop that key "
+                "(CLWPO builds the per-agent state model itself) or set the weight to 0."
+            )
         self.target_entropy_value = resolve_target_entropy(self.policy.head, self.target_entropy)
         self.log_ent_coef, self.ent_coef_optimizer = make_temperatures(
             self.ent_coef, self.n_agents, self.device, self.lr_schedule(1)
@@ -275,7 +292,13 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
         """
         policy = self.policy
         posterior, prev_actions = self.posterior(data)
-        options = {"kl_scale": self.kl_scale, "free_nats": self.free_nats, "vae_kl_scale": self.vae_kl_scale, **cvb_options}
+        options = {
+            "kl_scale": self.kl_scale,
+            "free_nats": self.free_nats,
+            "vae_kl_scale": self.vae_kl_scale,
+            "local_contrastive_weight": self.local_contrastive_weight,
+            **cvb_options,
+        }
         return posterior, cvb_loss(policy.representation, policy.world, posterior, data, prev_actions, **options)
 
     def _update(self, data: MultiAgentSequenceSamples) -> dict[str, float]:

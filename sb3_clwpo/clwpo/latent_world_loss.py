@@ -14,7 +14,9 @@ The CVB objective of Eq. 7 on one posterior pass, and the teammate-model loss of
 - kl: balanced transition KL between the posterior ``s_t`` and ``p(s_t | s_{t-1}, a_{t-1})`` for rows
   whose predecessor is in the same episode;
 - vae_kl / vae_rec: ``KL(q(s_t | s^1..n_t) || N(0, I))`` and ``-log p(s^i_t | s_t)`` with a
-  stop-gradient on the reconstruction target ``s^i_t``.
+  stop-gradient on the reconstruction target ``s^i_t``;
+- local_contrastive (opt-in, not in the paper, ``local_contrast.py``): each agent's InfoNCE between its
+  noise-free local latent and its own observation embedding, weighted by ``local_contrastive_weight``.
 """
 
 from typing import NamedTuple
@@ -23,6 +25,7 @@ import torch as th
 import torch.nn.functional as F
 
 from sb3_clwpo.clwpo.cvb import balanced_kl, info_nce, standard_normal_kl
+from sb3_clwpo.clwpo.local_contrast import local_info_nce
 from sb3_clwpo.clwpo.world_model import LatentWorld, Posterior, RepresentationModel, symlog
 from sb3_clwpo.common.type_aliases import MultiAgentSequenceSamples
 
@@ -38,6 +41,8 @@ class CVBLoss(NamedTuple):
     kl: th.Tensor
     vae_kl: th.Tensor
     vae_rec: th.Tensor
+    local_contrastive: th.Tensor  # mean per-agent InfoNCE loss (0 unless local_contrastive_weight > 0)
+    local_contrastive_accuracy: th.Tensor
 
 
 def _masked_mean(values: th.Tensor, mask: th.Tensor) -> th.Tensor:
@@ -57,6 +62,7 @@ def cvb_loss(
     temperature: float = 0.1,
     center: bool = True,
     noise_free_anchor: bool = True,
+    local_contrastive_weight: float = 0.0,
 ) -> CVBLoss:
     """
     Eq. 7 over a window batch.
@@ -74,6 +80,8 @@ def cvb_loss(
     :param center: Centre InfoNCE's inputs on their batch mean (see ``info_nce``)
     :param noise_free_anchor: Score ``Posterior.policy_global`` in InfoNCE; False scores the sample ``s_t``
         (both settings are kept for ``benchmarks/infonce_probe.py``, which measures why the default is True)
+    :param local_contrastive_weight: Weight of the per-agent InfoNCE of ``local_contrast.py``; ``> 0`` needs
+        a world built with ``local_contrast=True``
     """
     global_latent = posterior.global_latent
     not_first = 1.0 - data.is_first
@@ -103,4 +111,15 @@ def cvb_loss(
     decoded = representation.decode_local(global_latent).float()
     vae_rec = 0.5 * (decoded - posterior.local.detach()).pow(2).sum(-1).mean()
     total = contrastive + reward + continuation + kl_scale * kl + vae_kl_scale * vae_kl + vae_rec
-    return CVBLoss(total, contrastive, accuracy, reward, continuation, kl, vae_kl, vae_rec)
+    local_term = local_accuracy = th.zeros((), device=global_latent.device)
+    if local_contrastive_weight > 0.0:
+        if world.local_state is None:
+            raise ValueError(
+                "local_contrastive_weight > 0 needs the per-agent state model: build the policy with "
+                "policy_kwargs={'local_contrastive': True} (CLWPO does so when local_contrastive_weight > 0)."
+            )
+        local_term, local_accuracy = local_info_nce(
+            world.local_state, posterior.local_mean, posterior.embed, temperature, center
+        )
+        total = total + local_contrastive_weight * local_term
+    return CVBLoss(total, contrastive, accuracy, reward, continuation, kl, vae_kl, vae_rec, local_term, local_accuracy)

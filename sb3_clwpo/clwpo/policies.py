@@ -38,6 +38,7 @@ class CLWPOPolicy(MultiAgentPolicy):
     :param mlp_dim: Hidden size of the world-model MLPs
     :param net_arch: Hidden sizes of actors, teammate models, critics and values
     :param contrastive: InfoNCE state model (True) or pixel reconstruction (False, CLWPO-rec_obs)
+    :param local_contrastive: Build the per-agent contrastive state model (``CLWPO(local_contrastive_weight=...)``)
     :param share_agent_params: One set of per-agent weights for all agents
     :param world_model_lr: Learning rate of the representation model and latent world
     :param mixed_precision: Run network passes under bf16 autocast
@@ -60,6 +61,7 @@ class CLWPOPolicy(MultiAgentPolicy):
         mlp_dim: int = 256,
         net_arch: list[int] | None = None,
         contrastive: bool = True,
+        local_contrastive: bool = False,
         share_agent_params: bool = False,
         world_model_lr: float = 3e-4,
         mixed_precision: bool = False,
@@ -79,7 +81,7 @@ class CLWPOPolicy(MultiAgentPolicy):
             embed_dim, hidden_dim, local_dim, global_dim, mlp_dim,
         )  # fmt: skip
         self.net_arch = net_arch if net_arch is not None else [256, 256]
-        self.contrastive, self.share_agent_params = contrastive, share_agent_params
+        self.contrastive, self.local_contrastive, self.share_agent_params = contrastive, local_contrastive, share_agent_params
         self.world_model_lr, self.mixed_precision = world_model_lr, mixed_precision
         self.head = make_action_head(action_space)
         self._build(lr_schedule)
@@ -97,6 +99,7 @@ class CLWPOPolicy(MultiAgentPolicy):
         self.world = LatentWorld(
             n, action_dim, self.global_dim, self.embed_dim, self.mlp_dim,
             decoder_target=decoder_target, local_dim=self.local_dim, hidden_dim=self.hidden_dim,  # type: ignore[arg-type]
+            local_contrast=self.local_contrastive, shared=shared,
         )  # fmt: skip
         self.actor = AgentMLP(n, self.local_dim, self.net_arch, self.head.n_outputs, shared=shared)
         # Agent i's model of teammate j is network i * n + j (Eq. 8-9); the diagonal ones are never trained or used.
@@ -134,6 +137,7 @@ class CLWPOPolicy(MultiAgentPolicy):
             mlp_dim=self.mlp_dim,
             net_arch=self.net_arch,
             contrastive=self.contrastive,
+            local_contrastive=self.local_contrastive,
             share_agent_params=self.share_agent_params,
             world_model_lr=self.world_model_lr,
             mixed_precision=self.mixed_precision,

@@ -23,6 +23,7 @@ import torch.nn.functional as F
 from gymnasium import spaces
 from torch import nn
 
+from sb3_clwpo.clwpo.local_contrast import LocalStateModel
 from sb3_clwpo.common.encoders import AgentEncoder, is_pixel_space, make_agent_encoder
 from sb3_clwpo.common.layers import AgentLinear, AgentMLP
 
@@ -203,6 +204,8 @@ class LatentWorld(nn.Module):
     :param decoder_target: Observation space to reconstruct when not contrastive (None: contrastive)
     :param local_dim: Local latent size (input of the pixel decoder)
     :param hidden_dim: GRU size (input of the pixel decoder)
+    :param local_contrast: Also build the per-agent state model of ``local_contrast.py`` (not in the paper)
+    :param shared: Share the per-agent state model's weights between agents
     """
 
     def __init__(
@@ -216,6 +219,8 @@ class LatentWorld(nn.Module):
         decoder_target: spaces.Box | None = None,
         local_dim: int = 32,
         hidden_dim: int = 128,
+        local_contrast: bool = False,
+        shared: bool = False,
     ) -> None:
         super().__init__()
         self.n_agents = n_agents
@@ -229,6 +234,10 @@ class LatentWorld(nn.Module):
         else:
             assert decoder_target is not None
             self.decoder = ObservationDecoder(decoder_target, n_agents, hidden_dim + local_dim, mlp_dim)
+        # Built last and only when asked for, so that the default model draws the same initial weights.
+        self.local_state: LocalStateModel | None = (
+            LocalStateModel(n_agents, local_dim, embed_dim, mlp_dim, contrast_dim, shared) if local_contrast else None
+        )
 
     def contrastive_anchors(self, global_latent: th.Tensor) -> th.Tensor:
         """InfoNCE's anchors (Eq. 7): ``(B, T, global_dim) -> (B * T, contrast_dim)``."""
