@@ -74,13 +74,17 @@ def _cooperative_pong(continuous: bool = False, **kwargs: Any) -> ParallelEnv:
 
 
 def _pursuit(continuous: bool = False, **kwargs: Any) -> ParallelEnv:
-    from pettingzoo.sisl import pursuit_v5
-
     _no_continuous("pursuit", continuous)
     # The paper's setting: 6 pursuers, 20 evaders, an evader is caught by 3 pursuers.
     for key, value in {"n_pursuers": 6, "n_evaders": 20, "n_catch": 3}.items():
         kwargs.setdefault(key, value)
-    return pursuit_v5.parallel_env(**kwargs)
+    try:
+        # PettingZoo 1.28 renamed pursuit_v5 to pursuit_v6 (which only adds `center_box_size`, default: v5's obstacle)
+        # and made importing pursuit_v5 raise DeprecatedEnv.
+        from pettingzoo.sisl import pursuit_v6 as pursuit
+    except ImportError:
+        from pettingzoo.sisl import pursuit_v5 as pursuit  # type: ignore[no-redef]
+    return pursuit.parallel_env(**kwargs)
 
 
 def _no_continuous(task: str, continuous: bool) -> None:
