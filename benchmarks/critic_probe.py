@@ -6,7 +6,8 @@ penalty per agent, so the discounted returns of most states are negative. This p
 with a trained model's own stochastic policy (as in training), runs the representation model over each episode to
 get the critics' input ``s_t`` (``Posterior.policy_global``), and compares the first critic's ``Q(s_t, a_t)`` of the
 actions taken with the discounted return that followed, ``G_t = sum_k gamma^k r_{t+1+k}`` (rewards only: the soft
-target's entropy bonus, ``alpha * H`` per step, is printed beside it), by steps before the episode's end.
+target also adds an entropy bonus of ``alpha * H`` per step, so the temperatures ``alpha`` are printed), by steps before
+the episode's end.
 
 Usage::
 
@@ -20,7 +21,7 @@ import time
 
 import numpy as np
 import torch as th
-from latent_probe import previous_actions
+from latent_probe import clwpo_features
 
 from sb3_clwpo import CLWPO, make_vec_env
 
@@ -58,14 +59,11 @@ def play(model: CLWPO, episodes: int, seed: int) -> list[dict[str, np.ndarray]]:
 def q_taken(model: CLWPO, episode: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
     """The first critic's ``Q(s_t, a_t)`` of the actions taken, ``(T, n)``, and its input ``s_t``, ``(T, G)``."""
     policy = model.policy
-    obs = th.as_tensor(episode["obs"]).unsqueeze(0)
-    prev = policy.head.encode(th.as_tensor(previous_actions(episode)).unsqueeze(0))
-    is_first = th.as_tensor(episode["is_first"]).unsqueeze(0)
-    with policy.autocast():
-        posterior = policy.representation.observe(obs, prev, is_first)
+    # latent_probe's representation pass; its float64 copy of the fp32 latent converts back exactly.
+    state = th.as_tensor(clwpo_features(model, episode)["global"], dtype=th.float32)
     actions = th.as_tensor(episode["actions"])
-    q = policy.q_values(posterior.policy_global[0].float(), policy.head.encode(actions))[0].float()  # (T, n, n_actions)
-    return q.gather(-1, actions.long().unsqueeze(-1)).squeeze(-1).numpy(), posterior.policy_global[0].float().numpy()
+    q = policy.q_values(state, policy.head.encode(actions))[0].float()  # (T, n, n_actions)
+    return q.gather(-1, actions.long().unsqueeze(-1)).squeeze(-1).numpy(), state.numpy()
 
 
 def discounted_returns(rewards: np.ndarray, gamma: float) -> np.ndarray:
