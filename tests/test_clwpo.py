@@ -4,14 +4,15 @@ import numpy as np
 import pytest
 import torch as th
 
-from sb3_clwpo import CLWPO
-from sb3_clwpo.clwpo.cvb import info_nce, standard_normal_kl
-from sb3_clwpo.clwpo.imagination import imagination_actor_loss, imagine
+from sb3_clwpo import CLWPO, make_vec_env
+from sb3_clwpo.clwpo.cvb import info_nce, standard_normal_kl, variance_hinge
+from sb3_clwpo.clwpo.imagination import ImaginationStart, imagination_actor_loss, imagination_value_loss, imagine
 from sb3_clwpo.clwpo.latent_world_loss import cvb_loss
 from sb3_clwpo.clwpo.teammate_models import teammate_loss
 from sb3_clwpo.clwpo.world_model import symexp, symlog
+from sb3_clwpo.common.evaluation import evaluate_team_policy
 from sb3_clwpo.common.type_aliases import MultiAgentSequenceSamples
-from tests.conftest import TINY_CLWPO, tiny_env
+from tests.conftest import TINY_CLWPO, VectorTeamEnv, tiny_env
 
 
 def tiny_model(**kwargs) -> CLWPO:
@@ -42,12 +43,26 @@ def test_shapes_through_every_module(trained: CLWPO) -> None:
     mean, std = policy.world.prior(post.global_latent[:, :-1], prev_actions[:, 1:])
     assert mean.shape == std.shape == (3, 3, sizes["global_dim"])
     assert policy.world.reward(post.global_latent).shape == (3, 4, n)
-    latents = post.local[:, 0].unsqueeze(-3).expand(-1, n, -1, -1)
-    assert policy.teammate_params(latents).shape == (3, n, n, 3)
-    imagination = imagine(policy, post.global_latent[:, 0], th.tensor([1, 2, 3, 2, 1]), 0.99, 0.95)
-    assert imagination.states.shape == (4, 3, n, sizes["global_dim"])
-    assert imagination.returns.shape == imagination.mask.shape == (3, 3, n)
+    feature_dim = sizes["hidden_dim"] + sizes["local_dim"] + sizes["embed_dim"]
+    features = policy.representation.features(post.hidden, post.local_mean, post.embed)
+    assert features.shape == (3, 4, n, feature_dim)
+    th.testing.assert_close(features, th.cat([post.hidden, post.local_mean, post.embed], dim=-1))
+    assert policy.representation.predict_embed(post.hidden, post.local_mean).shape == post.embed.shape
+    assert policy.act(features[:, 0]).probs.shape == (3, n, 3)
+    assert policy.teammate_params(features[:, 0].unsqueeze(-3).expand(-1, n, -1, -1)).shape == (3, n, n, 3)
+    assert policy.critic(features[:, 0].flatten(-2), policy.head.encode(data.actions[:, 0]))[0].shape == (3, n, 3)
+    start = ImaginationStart(post.policy_global[:, 0], post.hidden[:, 0], post.local_mean[:, 0], post.embed[:, 0])
+    imagination = imagine(policy, start, th.tensor([1, 2, 3, 2, 1]), 0.99, 0.95)
+    assert imagination.features.shape == (4, 3, n, n, feature_dim)
+    assert imagination.returns.shape == imagination.mask.shape == imagination.entropy.shape == (3, 3, n)
     np.testing.assert_array_equal(imagination.mask.sum(0)[0].numpy(), [1, 2, 3, 2, 1])
+    # Step 0 of every trajectory is the posterior's features; later steps take e^j from the embedding head.
+    th.testing.assert_close(imagination.features[0, :, 2], features[:, 0])
+    later = imagination.features[1]
+    hidden_dim, local_end = sizes["hidden_dim"], sizes["hidden_dim"] + sizes["local_dim"]
+    with policy.autocast():  # as imagine runs it
+        predicted = policy.representation.predict_embed(later[..., :hidden_dim], later[..., hidden_dim:local_end])
+    th.testing.assert_close(later[..., local_end:], predicted.float())
 
 
 def test_cvb_terms_match_their_definitions(trained: CLWPO) -> None:
@@ -64,8 +79,17 @@ def test_cvb_terms_match_their_definitions(trained: CLWPO) -> None:
     th.testing.assert_close(loss.vae_kl, standard_normal_kl(post.global_mean, post.global_std).mean())
     decoded = policy.representation.decode_local(post.global_latent)
     th.testing.assert_close(loss.vae_rec, 0.5 * ((decoded - post.local) ** 2).sum(-1).mean())
+    hinge = variance_hinge(post.policy_global.flatten(0, 1))
+    th.testing.assert_close(loss.variance, hinge)
+    predicted = policy.representation.predict_embed(post.hidden, post.local_mean)
+    th.testing.assert_close(loss.embed, 0.5 * ((predicted - post.embed) ** 2).sum(-1).mean())
     expected = loss.contrastive + loss.reward + loss.continuation + 0.5 * loss.kl + 0.25 * loss.vae_kl + loss.vae_rec
+    expected = expected + hinge + loss.embed
     th.testing.assert_close(loss.total, expected)
+    unhinged = cvb_loss(
+        policy.representation, policy.world, post, data, prev_actions, kl_scale=0.5, vae_kl_scale=0.25, variance_weight=0.0
+    )
+    th.testing.assert_close(unhinged.total, expected - hinge)
     assert float(loss.kl.detach()) >= 1.0 - 1e-6  # free nats floor
 
 
@@ -89,10 +113,10 @@ def test_contrastive_term_reads_the_noise_free_state(trained: CLWPO) -> None:
 
 
 def test_world_model_loss_is_the_cvb_with_the_models_weights(trained: CLWPO, monkeypatch: pytest.MonkeyPatch) -> None:
-    # The world-model step of _update (and the InfoNCE probe) goes through world_model_loss: one autocast
-    # representation pass and cvb_loss with the model's KL weights (not cvb_loss's defaults), which keyword
-    # options override.
-    for name, value in (("kl_scale", 0.37), ("free_nats", 0.2), ("vae_kl_scale", 0.9)):
+    # The world-model step of _update goes through world_model_loss: one autocast representation pass and
+    # cvb_loss with the model's weights (not cvb_loss's defaults).
+    settings = {"kl_scale": 0.37, "free_nats": 0.2, "vae_kl_scale": 0.9, "kl_balance": 0.6, "variance_weight": 0.3}
+    for name, value in {**settings, "contrastive_temperature": 0.5}.items():
         monkeypatch.setattr(trained, name, value)
     policy = trained.policy
     data = trained.replay_buffer.sample(4, seq_len=5)
@@ -100,10 +124,7 @@ def test_world_model_loss_is_the_cvb_with_the_models_weights(trained: CLWPO, mon
     th.manual_seed(3)
     with policy.autocast():
         post = policy.representation.observe(data.observations, prev_actions, data.is_first)
-    expected = cvb_loss(
-        policy.representation, policy.world, post, data, prev_actions,
-        kl_scale=trained.kl_scale, free_nats=trained.free_nats, vae_kl_scale=trained.vae_kl_scale,
-    )  # fmt: skip
+    expected = cvb_loss(policy.representation, policy.world, post, data, prev_actions, temperature=0.5, **settings)
     th.manual_seed(3)
     posterior, loss = trained.world_model_loss(data)
     th.testing.assert_close(posterior.policy_global, post.policy_global)
@@ -114,10 +135,6 @@ def test_world_model_loss_is_the_cvb_with_the_models_weights(trained: CLWPO, mon
     th.testing.assert_close(encoded, prev_actions)
     for name, value in alone._asdict().items():
         th.testing.assert_close(value, getattr(post, name), msg=name)
-    th.manual_seed(3)
-    _, uncentred = trained.world_model_loss(data, center=False)
-    assert not th.allclose(uncentred.contrastive, loss.contrastive)
-    th.testing.assert_close(uncentred.kl, loss.kl)
 
 
 def test_symlog_reward_scale() -> None:
@@ -161,17 +178,35 @@ def test_gradients_flow_where_the_paper_says(trained: CLWPO) -> None:
     assert not any(_grads(module) for module in others.values())
 
     _zero(policy)
-    local = post.local.detach()[:, :-1].flatten(0, 1)
-    teammate_loss(policy, local, data.actions[:, 1:].flatten(0, 1), th.ones(local.shape[0]))[0].backward()
+    features = policy.representation.features(post.hidden, post.local_mean, post.embed).detach()[:, :-1].flatten(0, 1)
+    teammate_loss(policy, features, data.actions[:, 1:].flatten(0, 1), th.ones(features.shape[0]))[0].backward()
     assert _grads(policy.teammates)
     assert not any(_grads(m) for m in (policy.actor, policy.critic, policy.value, policy.representation, policy.world))
 
-    _zero(policy)
-    imagination = imagine(policy, post.global_latent.detach().flatten(0, 1), th.full((5,), 3), 0.99, 0.95)
-    imagination_actor_loss(imagination, th.full((5,), 0.1)).backward()
-    assert _grads(policy.actor)
+    # Imagination: the actor loss reaches the actor only, with either gradient; the value loss the value only.
+    start = ImaginationStart(*(x.flatten(0, 1) for x in (post.policy_global, post.hidden, post.local_mean, post.embed)))
     frozen = (policy.representation, policy.world, policy.teammates, policy.critic, policy.value, policy.value_target)
+    _zero(policy)
+    imagination = imagine(policy, start, th.full((5,), 3), 0.99, 0.95)
+    imagination_actor_loss(imagination, th.full((5,), 0.1), 2.0).backward()
+    assert _grads(policy.actor)
     assert not any(_grads(module) for module in frozen)
+    # With a reward head that says nothing, the returns are the bootstrapped values alone: the actor still
+    # learns, through the frozen value target, from where its actions lead.
+    _zero(policy)
+    world_reward = policy.world.predict_reward
+    policy.world.predict_reward = lambda state: th.zeros(*state.shape[:-1], 5)  # type: ignore[method-assign]
+    try:
+        silent = imagine(policy, start, th.full((5,), 1), 0.99, 0.95)
+    finally:
+        policy.world.predict_reward = world_reward  # type: ignore[method-assign]
+    imagination_actor_loss(silent, th.zeros(5)).backward()
+    assert _grads(policy.actor)
+    assert not any(_grads(module) for module in frozen)
+    _zero(policy)
+    imagination_value_loss(policy, imagination).backward()
+    assert _grads(policy.value)
+    assert not any(_grads(m) for m in (policy.actor, policy.representation, policy.world, policy.teammates, policy.critic))
     _zero(policy)
 
 
@@ -209,17 +244,23 @@ def test_critic_representation_weight_routes_the_td_error_into_the_representatio
     data = model.replay_buffer.sample(4, seq_len=5)
     grads = {w: _update_gradients(model, data, monkeypatch, w) for w in (0.0, 0.5, 1.0)}
     n_representation = len(list(model.policy.representation.parameters()))
+    # The critics' input is `state + w * (attached - state)`: equal to `state` up to fp32 rounding, which the
+    # critics and everything downstream of them amplify a little; tolerances fit that, not one CPU's rounding.
+    def close(actual: th.Tensor, expected: th.Tensor) -> None:
+        th.testing.assert_close(actual, expected, rtol=1e-3, atol=1e-4 * max(1.0, float(expected.abs().max())))
+
     for name in ("critic", "teammates", "actor", "value"):
         for g0, g1 in zip(grads[0.0][name], grads[1.0][name], strict=True):
-            th.testing.assert_close(g1, g0)
+            close(g1, g0)
     world_model = list(zip(*(grads[w]["world_model"] for w in (0.0, 0.5, 1.0)), strict=True))
     representation, world = world_model[:n_representation], world_model[n_representation:]
-    for g0, g_half, g1 in world:  # the critics read the representation's s_t, never the latent world
-        th.testing.assert_close(g1, g0)
-        th.testing.assert_close(g_half, g0)
-    assert any(not th.allclose(g1, g0) for g0, _, g1 in representation)
+    for g0, g_half, g1 in world:  # the critics read the representation's features, never the latent world
+        close(g1, g0)
+        close(g_half, g0)
+    # The TD error does reach the representation, and linearly in w.
+    assert any(float((g1 - g0).abs().max()) > 1e-2 * max(1.0, float(g0.abs().max())) for g0, _, g1 in representation)
     for g0, g_half, g1 in representation:
-        th.testing.assert_close(g_half - g0, 0.5 * (g1 - g0), rtol=1e-4, atol=1e-6)
+        close(g_half - g0, 0.5 * (g1 - g0))
 
 
 def test_one_representation_pass_per_update(trained: CLWPO) -> None:
@@ -284,6 +325,13 @@ def test_acting_is_decentralised(trained: CLWPO) -> None:
     for a, b in zip(state, state2, strict=True):
         np.testing.assert_allclose(a[keep], b[keep])
     assert not np.allclose(state[1][3], state2[1][3])  # its local latent s^3 (h^3 depends on the past only)
+    # Each actor reads its own features [h^i, s^i, e^i]: a change to agent 3's features changes agent 3's actor only.
+    policy = trained.policy
+    features = th.randn(1, 5, policy.representation.feature_dim, generator=th.Generator().manual_seed(0))
+    moved = features.clone()
+    moved[0, 3, :2] += 5.0
+    th.testing.assert_close(policy.actor(moved)[0, keep], policy.actor(features)[0, keep])
+    assert not th.allclose(policy.actor(moved)[0, 3], policy.actor(features)[0, 3])
     # The GRU state is carried across steps and reset on episode start.
     _, carried = trained.predict(obs, state=state, episode_start=np.zeros(5), deterministic=True)
     _, restarted = trained.predict(obs, state=state, episode_start=np.ones(5), deterministic=True)
@@ -342,3 +390,18 @@ def test_mixed_precision_switch() -> None:
     assert auto.policy.mixed_precision == auto.use_mixed_precision
     with pytest.raises(ValueError, match="mixed_precision"):
         tiny_model(mixed_precision="fast")
+
+
+def test_learns_a_cooperative_team_task() -> None:
+    # As SB3's test_identity.py: two agents see the same random 4-d vector and are rewarded (1 each) only when
+    # both pick the action that matches the sign of its first entry. A random team scores 10 * 1/4 = 2.5 per
+    # 10-step episode, a perfect one 10; CLWPO must get most of the way in 2000 agent-steps.
+    env = make_vec_env(VectorTeamEnv, n_envs=2, seed=0)
+    model = CLWPO(
+        "MlpPolicy", env, seed=0, learning_starts=200, batch_size=16, seq_len=4, buffer_size=3000, train_freq=1,
+        learning_rate=1e-3, world_model_learning_rate=1e-3,
+        policy_kwargs={"embed_dim": 16, "hidden_dim": 16, "local_dim": 8, "global_dim": 8, "mlp_dim": 32, "net_arch": [32]},
+    )  # fmt: skip
+    model.learn(2000)
+    returns, _ = evaluate_team_policy(model, make_vec_env(VectorTeamEnv, n_envs=1, seed=100), 20, deterministic=True)
+    assert float(np.mean(returns)) >= 7.5

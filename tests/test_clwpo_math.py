@@ -18,7 +18,7 @@ from sb3_clwpo.clwpo.adaptive_horizon import (
     discrete_teammate_error,
     fixed_rollout_length,
 )
-from sb3_clwpo.clwpo.cvb import balanced_kl, gaussian_kl, info_nce, standard_normal_kl
+from sb3_clwpo.clwpo.cvb import balanced_kl, gaussian_kl, info_nce, standard_normal_kl, variance_hinge
 from sb3_clwpo.clwpo.imagination import imagination_entropy_weight
 from sb3_clwpo.clwpo.lambda_return import lambda_returns
 
@@ -417,3 +417,27 @@ def test_actor_entropy_weight_is_counted_once(model_free_weight: float, share: f
     th.testing.assert_close(weight, alpha * share)
     if model_free_weight <= 1.0:
         th.testing.assert_close(model_free_weight * alpha + weight, alpha)
+
+
+# ------------------------------------------------------------------------------------- the variance hinge
+
+
+def test_variance_hinge_hand_values_and_gradient() -> None:
+    x = th.tensor([[0.0, 0.0], [2.0, 0.2]], requires_grad=True)
+    # Unbiased variances over the two rows: 2 and 0.02; std sqrt(var + 1e-4).
+    std = [math.sqrt(2.0 + 1e-4), math.sqrt(0.02 + 1e-4)]
+    assert variance_hinge(x).item() == pytest.approx(max(0.0, 1 - std[0]) + (1 - std[1]), rel=1e-5)
+    assert variance_hinge(x, target_std=2.0).item() == pytest.approx((2 - std[0]) + (2 - std[1]), rel=1e-5)
+    variance_hinge(x).backward()
+    assert x.grad is not None
+    th.testing.assert_close(x.grad[:, 0], th.zeros(2))  # dimension 0 already varies enough: no push
+    # d(-std)/dx = -(x - mean) / ((N - 1) std): pushes the two rows of dimension 1 apart.
+    expected = -th.tensor([-0.1, 0.1]) / std[1]
+    th.testing.assert_close(x.grad[:, 1], expected, rtol=1e-4, atol=1e-6)
+
+
+def test_variance_hinge_errors() -> None:
+    with pytest.raises(ValueError, match="N >= 2"):
+        variance_hinge(th.zeros(1, 3))
+    with pytest.raises(ValueError, match="target_std"):
+        variance_hinge(th.zeros(4, 3), target_std=0.0)

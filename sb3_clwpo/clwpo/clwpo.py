@@ -13,6 +13,7 @@ from stable_baselines3.common.utils import polyak_update
 
 from sb3_clwpo.clwpo.adaptive_horizon import TeammateErrorTracker, adaptive_rollout_length, fixed_rollout_length
 from sb3_clwpo.clwpo.imagination import (
+    ImaginationStart,
     imagination_actor_loss,
     imagination_entropy_weight,
     imagination_value_loss,
@@ -20,6 +21,7 @@ from sb3_clwpo.clwpo.imagination import (
 )
 from sb3_clwpo.clwpo.latent_world_loss import CVBLoss, cvb_loss
 from sb3_clwpo.clwpo.policies import CLWPOPolicy, CnnPolicy, MlpPolicy
+from sb3_clwpo.clwpo.return_normalization import ReturnNormalizer
 from sb3_clwpo.clwpo.teammate_models import teammate_errors, teammate_loss
 from sb3_clwpo.clwpo.world_model import Posterior
 from sb3_clwpo.common.off_policy import MultiAgentOffPolicyAlgorithm
@@ -50,14 +52,20 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
     Each update (``train``), in this order, with exactly one representation pass:
 
     1. sample ``(B, T)`` windows; encode them once: per-agent CNN + GRU + MLP local latents ``s^i_t`` and
-       the VAE's global latent ``s_t`` (Eq. 6);
-    2. world-model step on the CVB (Eq. 7);
-    3. teammate-model step on the detached local latents (Eq. 8-9), and their errors ``eps_ij``;
-    4. MASAC critic step on the detached latents (Eq. 3-4);
+       the VAE's global latent ``s_t`` (Eq. 6); agent ``i``'s features are ``f^i_t = [h^i_t, s^i_t, e^i_t]``;
+    2. world-model step on the CVB (Eq. 7) plus the variance hinge;
+    3. teammate-model step on the detached features (Eq. 8-9), and their errors ``eps_ij``;
+    4. MASAC critic step (Eq. 3-4) on every agent's detached features;
     5. HPO actor step: ``model_free_weight * MASAC actor loss (Eq. 2) + self-imagination loss (Eq. 11)``,
-       imagining ``h_i`` steps per agent (Eq. 10) from the posterior ``s_t``;
+       imagining ``h_i`` steps per agent (Eq. 10) from the posterior state, returns divided by their
+       percentile scale;
     6. value step (Eq. 12) and temperature step (Eq. 5);
     7. soft target updates (critics: ``tau``; values: ``value_tau``).
+
+    Departures from the paper (each measured; ``docs/departures.md``): the policies read ``[h^i, s^i, e^i]``
+    instead of ``s^i`` (actors) and ``s_t`` (critics), and imagination carries ``h^i`` and predicts ``e^i``; the
+    critics' TD error also trains the representation; the variance hinge keeps the global latent's scale;
+    imagined returns are normalised by their 5th-95th percentile range (DreamerV3).
 
     Ablations of the paper are flags: ``contrastive=False`` (CLWPO-rec_obs), ``rollout_length="fixed"``
     (CLWPO-fixed_roll), ``model_free_weight=0`` (CLWPO-image, planning only).
@@ -86,16 +94,17 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
     :param kl_scale: Weight of the transition KL in the CVB
     :param vae_kl_scale: Weight of the VAE KL in the CVB
     :param free_nats: Free nats of the transition KL
+    :param kl_balance: KL balancing of the transition KL: the weight of the side that trains the prior
+        (DreamerV2); the rest regularises the posterior
+    :param contrastive_temperature: Temperature of the InfoNCE term (Eq. 7); smaller sharpens the scores
+    :param variance_weight: Weight of the variance hinge in the world-model loss (``cvb.variance_hinge``):
+        it keeps each noise-free latent dimension's std over a batch at 1 or more. 0 gives Eq. 7 alone
     :param error_decay: Smoothing of the teammate-model errors over updates
     :param critic_representation_weight: Weight of the critic loss (Eq. 3) in the representation model's
-        objective. 0 (the paper): the representation learns from the CVB alone and every policy loss reads
-        detached latents. Above 0 the critics' TD error also shapes the encoder, GRU and VAE encoder through
-        the noise-free ``s_t`` (as SAC-AE and CURL train their encoders, and as MASAC's encoders learn here),
-        so that the latents keep what the values depend on; the actors still read detached latents
-    :param local_contrastive_weight: Weight of a per-agent InfoNCE term in the CVB (not in the paper,
-        ``clwpo/local_contrast.py``): each agent's noise-free local latent ``s^i_t`` against its own observation
-        embedding. 0 (the paper): only the joint InfoNCE of Eq. 7, which the union of the local latents can
-        satisfy while the latent an actor reads leaves out what it needs
+        objective: the critics' TD error also shapes the encoder, GRU and local MLP through the features they
+        read (as SAC-AE and DrQ train their encoders, and as MASAC's encoder learns here), so that the
+        features keep what the values depend on; the actors still read detached features. 0 gives the paper's
+        CVB-only representation
     :param ent_coef: ``"auto"`` (learned from 1), ``"auto_<init>"`` or a fixed float: per-agent temperatures
         (Eq. 5). The default starts them at 0.1: CLWPO updates once per ``train_freq`` env steps and Adam moves
         ``log alpha`` by about the learning rate per update, so from 1 the policies would stay near uniform
@@ -141,9 +150,11 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
         kl_scale: float = 1.0,
         vae_kl_scale: float = 0.1,
         free_nats: float = 1.0,
+        kl_balance: float = 0.8,
+        contrastive_temperature: float = 0.1,
+        variance_weight: float = 1.0,
         error_decay: float = 0.99,
-        critic_representation_weight: float = 0.0,
-        local_contrastive_weight: float = 0.0,
+        critic_representation_weight: float = 1.0,
         ent_coef: str | float = "auto_0.1",
         target_entropy: str | float = "auto",
         action_noise: ActionNoise | None = None,
@@ -168,13 +179,17 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
         _check_weight(
             "critic_representation_weight", critic_representation_weight, " (0: the paper's CVB-only representation)"
         )
-        _check_weight("local_contrastive_weight", local_contrastive_weight, " (0: the paper's joint InfoNCE only)")
-        policy_kwargs = {
-            "contrastive": contrastive,
-            "local_contrastive": local_contrastive_weight > 0,
-            "world_model_lr": world_model_learning_rate,
-            **(policy_kwargs or {}),
-        }
+        _check_weight("variance_weight", variance_weight, " (0: Eq. 7 alone)")
+        if not 0.0 <= kl_balance <= 1.0:
+            raise ValueError(f"kl_balance must be in [0, 1] (0.8: DreamerV2's), got {kl_balance!r}.")
+        if not (isinstance(contrastive_temperature, int | float) and contrastive_temperature > 0):
+            raise ValueError(f"contrastive_temperature must be a float > 0 (default 0.1), got {contrastive_temperature!r}.")
+        # The algorithm's own arguments decide these policy settings; the same key in policy_kwargs would
+        # silently win otherwise.
+        for key, argument in (("contrastive", "contrastive"), ("world_model_lr", "world_model_learning_rate")):
+            if key in (policy_kwargs or {}):
+                raise ValueError(f"Pass {argument}=... to CLWPO itself, not policy_kwargs[{key!r}].")
+        policy_kwargs = {"contrastive": contrastive, "world_model_lr": world_model_learning_rate, **(policy_kwargs or {})}
         super().__init__(
             policy,
             env,
@@ -204,7 +219,8 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
         self.imagination_batch_size = imagination_batch_size
         self.kl_scale, self.vae_kl_scale, self.free_nats, self.error_decay = kl_scale, vae_kl_scale, free_nats, error_decay
         self.critic_representation_weight = float(critic_representation_weight)
-        self.local_contrastive_weight = float(local_contrastive_weight)
+        self.kl_balance, self.contrastive_temperature = float(kl_balance), float(contrastive_temperature)
+        self.variance_weight = float(variance_weight)
         self.ent_coef, self.target_entropy = ent_coef, target_entropy
         if _init_setup_model:
             self._setup_model()
@@ -212,11 +228,6 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
     def _setup_model(self) -> None:
         super()._setup_model()
         self._create_aliases()
-        if self.local_contrastive_weight > 0 and self.policy.world.local_state is None:
-            raise ValueError(
-                "local_contrastive_weight > 0 but policy_kwargs set local_contrastive=False: drop that key "
-                "(CLWPO builds the per-agent state model itself) or set the weight to 0."
-            )
         self.target_entropy_value = resolve_target_entropy(self.policy.head, self.target_entropy)
         self.log_ent_coef, self.ent_coef_optimizer = make_temperatures(
             self.ent_coef, self.n_agents, self.device, self.lr_schedule(1)
@@ -225,6 +236,8 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
         tracker = getattr(self, "teammate_error_tracker", None)
         if not isinstance(tracker, TeammateErrorTracker) or tracker.n_agents != self.n_agents:
             self.teammate_error_tracker = TeammateErrorTracker(self.n_agents, self.error_decay)
+        if not isinstance(getattr(self, "return_normalizer", None), ReturnNormalizer):
+            self.return_normalizer = ReturnNormalizer()
 
     def rollout_horizons(self) -> th.Tensor:
         """The current ``h_i`` of every agent (Eq. 10, or ``k`` when fixed)."""
@@ -281,25 +294,22 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
             posterior = policy.representation.observe(data.observations, prev_actions, data.is_first)
         return posterior, prev_actions
 
-    def world_model_loss(self, data: MultiAgentSequenceSamples, **cvb_options: Any) -> tuple[Posterior, CVBLoss]:
+    def world_model_loss(self, data: MultiAgentSequenceSamples) -> tuple[Posterior, CVBLoss]:
         """
-        ``posterior`` and the CVB (Eq. 7) on it, before any optimizer step.
+        ``posterior`` and the CVB (Eq. 7, with this model's weights) on it, before any optimizer step.
 
         :param data: The sampled windows
-        :param cvb_options: Overrides of ``cvb_loss``'s keyword arguments (its InfoNCE variants, for
-            ``benchmarks/infonce_probe.py``); the KL weights default to this model's
         :return: The posterior latents and the CVB terms
         """
         policy = self.policy
         posterior, prev_actions = self.posterior(data)
-        options = {
-            "kl_scale": self.kl_scale,
-            "free_nats": self.free_nats,
-            "vae_kl_scale": self.vae_kl_scale,
-            "local_contrastive_weight": self.local_contrastive_weight,
-            **cvb_options,
-        }
-        return posterior, cvb_loss(policy.representation, policy.world, posterior, data, prev_actions, **options)
+        cvb = cvb_loss(
+            policy.representation, policy.world, posterior, data, prev_actions,
+            kl_scale=self.kl_scale, kl_balance=self.kl_balance, free_nats=self.free_nats,
+            vae_kl_scale=self.vae_kl_scale, temperature=self.contrastive_temperature,
+            variance_weight=self.variance_weight,
+        )  # fmt: skip
+        return posterior, cvb
 
     def _update(self, data: MultiAgentSequenceSamples) -> dict[str, float]:
         policy, head, n = self.policy, self.policy.head, self.n_agents
@@ -313,34 +323,35 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
         for field, value in cvb._asdict().items():
             logs[f"world_model/{field}"] = float(value.detach())
 
-        # Transitions (t -> t + 1) inside each window, on detached latents. The model-free side reads the
-        # posterior means: the samples' noise (std ~0.8 early on) would otherwise dominate the critics' input.
-        local, global_latent = posterior.local_mean.detach().float(), posterior.policy_global.detach().float()
+        # Transitions (t -> t + 1) inside each window, on detached features f^i = [h^i, s^i, e^i]. The local part is
+        # the posterior mean: the samples' noise would otherwise dominate the policies' input.
+        attached = policy.representation.features(posterior.hidden, posterior.local_mean, posterior.embed)  # (B, T, n, F)
+        features = attached.detach()
         valid_rows = (1.0 - data.is_first[:, 1:]).flatten()
-        local_t, local_next = local[:, :-1].flatten(0, 1), local[:, 1:].flatten(0, 1)
-        state, next_state = global_latent[:, :-1].flatten(0, 1), global_latent[:, 1:].flatten(0, 1)
+        features_t, features_next = features[:, :-1].flatten(0, 1), features[:, 1:].flatten(0, 1)
+        state, next_state = features_t.flatten(-2), features_next.flatten(-2)  # every agent's features side by side
         actions = data.actions[:, 1:].flatten(0, 1)
         rewards = data.rewards[:, 1:].flatten(0, 1)
         terminated = data.terminated[:, 1:].flatten()
 
         # 3. Teammate models (Eq. 8-9) and their errors, which set the adaptive horizon (Eq. 10).
-        mate_loss, mate_params = teammate_loss(policy, local_t, actions, valid_rows)
+        mate_loss, mate_params = teammate_loss(policy, features_t, actions, valid_rows)
         self._step(policy.teammate_optimizer, mate_loss, "teammates/loss")
-        errors = self.teammate_error_tracker.update(teammate_errors(policy, local_t, mate_params).cpu())
+        errors = self.teammate_error_tracker.update(teammate_errors(policy, features_t, mate_params).cpu())
         horizons = self.rollout_horizons()
         logs["teammates/loss"] = mate_loss.item()
 
-        # 4. MASAC critics on the global latent (Eq. 3-4).
+        # 4. MASAC critics on every agent's features (Eq. 3-4).
         ent_coef = self.log_ent_coef.detach().exp()
         valid = valid_rows.unsqueeze(-1).expand(-1, n)
         with th.no_grad():
-            next_sample = policy.act(local_next)
-        # The TD target reads the detached s_{t+1} either way; only the critics' input s_t may carry gradient,
-        # scaled by the weight on its way into the representation (the critics' own gradient is unscaled).
+            next_sample = policy.act(features_next)
+        # The TD target reads the detached features at t + 1 either way; only the critics' input at t may carry
+        # gradient, scaled by the weight on its way into the representation (the critics' own gradient is unscaled).
         critic_state = state
         if critic_shaped:
-            attached = posterior.policy_global.float()[:, :-1].flatten(0, 1)
-            critic_state = state + self.critic_representation_weight * (attached - state)
+            shaped = attached[:, :-1].flatten(0, 1).flatten(-2)
+            critic_state = state + self.critic_representation_weight * (shaped - state)
         critic_loss, q_value = soft_critic_loss(
             head, policy.q_values, policy.target_q_values, critic_state, next_state, actions, rewards,
             terminated, valid, next_sample, ent_coef, self.gamma,
@@ -352,15 +363,25 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
         else:
             self._step(policy.critic_optimizer, critic_loss, "train/critic_loss")
 
-        # 5. HPO actor: alpha_HPO * MASAC (Eq. 2) + self-imagination (Eq. 11) from the posterior s_t.
-        sample = policy.act(local_t)
+        # 5. HPO actor: alpha_HPO * MASAC (Eq. 2) + self-imagination (Eq. 11) from the posterior states.
+        sample = policy.act(features_t)
         masac_terms, entropy = soft_actor_loss(head, policy.q_values, state, actions, sample, ent_coef)
         masac_actor_loss = (masac_terms * valid).sum() / valid.sum().clamp(min=1.0)
-        starts = global_latent.flatten(0, 1)
-        if self.imagination_batch_size is not None and self.imagination_batch_size < starts.shape[0]:
-            starts = starts[th.randperm(starts.shape[0], device=starts.device)[: self.imagination_batch_size]]
-        imagination = imagine(policy, starts, horizons, self.gamma, self.lam)
-        imagination_loss = imagination_actor_loss(imagination, imagination_entropy_weight(ent_coef, self.model_free_weight))
+        start = ImaginationStart(
+            posterior.policy_global.detach().float().flatten(0, 1),
+            posterior.hidden.detach().float().flatten(0, 1),
+            posterior.local_mean.detach().float().flatten(0, 1),
+            posterior.embed.detach().float().flatten(0, 1),
+        )
+        n_starts = start.global_latent.shape[0]
+        if self.imagination_batch_size is not None and self.imagination_batch_size < n_starts:
+            rows = th.randperm(n_starts, device=self.device)[: self.imagination_batch_size]
+            start = ImaginationStart(*(x[rows] for x in start))
+        imagination = imagine(policy, start, horizons, self.gamma, self.lam)
+        return_scale = self.return_normalizer.update(imagination.returns, imagination.mask)
+        imagination_loss = imagination_actor_loss(
+            imagination, imagination_entropy_weight(ent_coef, self.model_free_weight), return_scale
+        )
         actor_loss = self.model_free_weight * masac_actor_loss + imagination_loss
         self._step(policy.actor_optimizer, actor_loss, "train/actor_loss")
 
@@ -381,9 +402,12 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
                 "train/imagined_return": float(
                     (imagination.returns.detach() * imagination.mask).sum() / imagination.mask.sum()
                 ),
+                "train/return_scale": return_scale,
                 "train/value_loss": value_loss.item(),
                 "train/ent_coef": float(ent_coef.mean()),
                 "train/entropy": float(entropy.detach().mean()),
+                # Between-state std of the policies' input, per dimension (the collapse the variance hinge prevents).
+                "train/feature_std": float(features_t.std(dim=0).mean()),
             }
         )
         assert self.env_layout is not None

@@ -138,3 +138,29 @@ def info_nce(
         loss = F.cross_entropy(logits, labels)
         accuracy = (logits.detach().argmax(dim=-1) == labels).float().mean()
     return loss, accuracy
+
+
+def variance_hinge(latents: th.Tensor, target_std: float = 1.0, eps: float = 1e-4) -> th.Tensor:
+    """
+    A term that keeps the latents' variation between states from collapsing (not in the paper; VICReg's
+    variance term, Bardes et al. 2022): ``sum_d relu(target_std - sqrt(Var_batch(x_d) + eps))``.
+
+    InfoNCE on centred, L2-normalised projections (``info_nce``) does not see the latent's scale, while the
+    VAE KL, the transition KL and the posterior's std floor all reward a smaller one: left alone, the latents
+    that the policies read varied by a std of 0.010 per dimension between states on cooperative pong, and the
+    critics' Q was the same for every state. The hinge is zero once every dimension's std over the batch
+    reaches ``target_std``. It is summed over dimensions (as the KL terms are), so that the push on each
+    dimension does not shrink with the latent's width: against the VAE KL's pull of ``vae_kl_scale * x`` per
+    dimension, it holds a std of at least ``min(target_std, 1 / vae_kl_scale)``.
+
+    :param latents: ``(N, D)`` noise-free latents of ``N`` states of the batch
+    :param target_std: The std per dimension below which the hinge pushes
+    :param eps: Added to the variance before the square root (a finite gradient at zero variance)
+    :return: The hinge, a scalar (fp32)
+    """
+    if latents.dim() != 2 or latents.shape[0] < 2:
+        raise ValueError(f"latents must be (N, D) with N >= 2 states, got {tuple(latents.shape)}.")
+    if target_std <= 0.0:
+        raise ValueError(f"target_std must be > 0, got {target_std}.")
+    std = (latents.float().var(dim=0) + eps).sqrt()
+    return F.relu(target_std - std).sum()

@@ -15,8 +15,12 @@ The CVB objective of Eq. 7 on one posterior pass, and the teammate-model loss of
   whose predecessor is in the same episode;
 - vae_kl / vae_rec: ``KL(q(s_t | s^1..n_t) || N(0, I))`` and ``-log p(s^i_t | s_t)`` with a
   stop-gradient on the reconstruction target ``s^i_t``;
-- local_contrastive (opt-in, not in the paper, ``local_contrast.py``): each agent's InfoNCE between its
-  noise-free local latent and its own observation embedding, weighted by ``local_contrastive_weight``.
+- embed (not in the paper): ``-log p(e^i_t | h^i_t, s^i_t)`` of the embedding head (unit-variance Gaussian),
+  with a stop-gradient on the encoder output it predicts: imagined states have no observation, so their
+  features take ``e^i`` from this head;
+- variance (not in the paper, ``cvb.variance_hinge``): the hinge that keeps the noise-free global latent
+  (what InfoNCE scores and imagination starts from) varying between the batch's states, weighted by
+  ``variance_weight``.
 """
 
 from typing import NamedTuple
@@ -24,8 +28,7 @@ from typing import NamedTuple
 import torch as th
 import torch.nn.functional as F
 
-from sb3_clwpo.clwpo.cvb import balanced_kl, info_nce, standard_normal_kl
-from sb3_clwpo.clwpo.local_contrast import local_info_nce
+from sb3_clwpo.clwpo.cvb import balanced_kl, info_nce, standard_normal_kl, variance_hinge
 from sb3_clwpo.clwpo.world_model import LatentWorld, Posterior, RepresentationModel, symlog
 from sb3_clwpo.common.type_aliases import MultiAgentSequenceSamples
 
@@ -41,8 +44,8 @@ class CVBLoss(NamedTuple):
     kl: th.Tensor
     vae_kl: th.Tensor
     vae_rec: th.Tensor
-    local_contrastive: th.Tensor  # mean per-agent InfoNCE loss (0 unless local_contrastive_weight > 0)
-    local_contrastive_accuracy: th.Tensor
+    variance: th.Tensor  # the variance hinge of the global latent
+    embed: th.Tensor  # the embedding head's error on the encoder output e^i_t
 
 
 def _masked_mean(values: th.Tensor, mask: th.Tensor) -> th.Tensor:
@@ -60,12 +63,10 @@ def cvb_loss(
     free_nats: float = 1.0,
     vae_kl_scale: float = 0.1,
     temperature: float = 0.1,
-    center: bool = True,
-    noise_free_anchor: bool = True,
-    local_contrastive_weight: float = 0.0,
+    variance_weight: float = 1.0,
 ) -> CVBLoss:
     """
-    Eq. 7 over a window batch.
+    Eq. 7 over a window batch, plus the variance hinge.
 
     :param representation: The representation model (VAE decoder)
     :param world: The latent world (transition, heads, state model or pixel decoder)
@@ -77,21 +78,17 @@ def cvb_loss(
     :param free_nats: Free nats of the transition KL
     :param vae_kl_scale: Weight of the VAE KL
     :param temperature: InfoNCE temperature
-    :param center: Centre InfoNCE's inputs on their batch mean (see ``info_nce``)
-    :param noise_free_anchor: Score ``Posterior.policy_global`` in InfoNCE; False scores the sample ``s_t``
-        (both settings are kept for ``benchmarks/infonce_probe.py``, which measures why the default is True)
-    :param local_contrastive_weight: Weight of the per-agent InfoNCE of ``local_contrast.py``; ``> 0`` needs
-        a world built with ``local_contrast=True``
+    :param variance_weight: Weight of the variance hinge (0: Eq. 7 alone)
     """
     global_latent = posterior.global_latent
     not_first = 1.0 - data.is_first
     if world.contrastive:
         # The anchor is the noise-free s_t (the VAE encoder's mean on the local means): the two sampling
         # steps' noise (std ~0.7 at the start) buries the small differences between frames of one task, and
-        # InfoNCE on samples stays at ln N (benchmarks/results/infonce_probe.txt).
-        anchor = posterior.policy_global if noise_free_anchor else global_latent
-        anchors, candidates = world.contrastive_anchors(anchor), world.contrastive_candidates(posterior.embed)
-        contrastive, accuracy = info_nce(anchors, candidates, temperature, center)
+        # InfoNCE on samples stays at ln N (docs/experiments.md, "InfoNCE on samples").
+        anchors = world.contrastive_anchors(posterior.policy_global)
+        candidates = world.contrastive_candidates(posterior.embed)
+        contrastive, accuracy = info_nce(anchors, candidates, temperature)
     else:
         target = data.observations.float() * representation.encoder.scale
         prediction = world.decoder(th.cat([posterior.hidden, posterior.local], dim=-1)).float()
@@ -110,16 +107,13 @@ def cvb_loss(
     vae_kl = standard_normal_kl(posterior.global_mean, posterior.global_std).mean()
     decoded = representation.decode_local(global_latent).float()
     vae_rec = 0.5 * (decoded - posterior.local.detach()).pow(2).sum(-1).mean()
-    total = contrastive + reward + continuation + kl_scale * kl + vae_kl_scale * vae_kl + vae_rec
-    local_term = local_accuracy = th.zeros((), device=global_latent.device)
-    if local_contrastive_weight > 0.0:
-        if world.local_state is None:
-            raise ValueError(
-                "local_contrastive_weight > 0 needs the per-agent state model: build the policy with "
-                "policy_kwargs={'local_contrastive': True} (CLWPO does so when local_contrastive_weight > 0)."
-            )
-        local_term, local_accuracy = local_info_nce(
-            world.local_state, posterior.local_mean, posterior.embed, temperature, center
-        )
-        total = total + local_contrastive_weight * local_term
-    return CVBLoss(total, contrastive, accuracy, reward, continuation, kl, vae_kl, vae_rec, local_term, local_accuracy)
+    # Only the global latent: a hinge on the unbounded local means let them drift (the local-latent
+    # reconstruction grew from 14 to 1700 in 700 updates on pistonball_5, docs/experiments.md).
+    variance = variance_hinge(posterior.policy_global.flatten(0, 1))
+    total = contrastive + reward + continuation + kl_scale * kl + vae_kl_scale * vae_kl + vae_rec + variance_weight * variance
+    # The embedding head learns e^i from [h^i, s^i] (imagination's features); its input is not detached, so the
+    # local latents also learn to carry what their own agent's encoder output shows.
+    predicted = representation.predict_embed(posterior.hidden, posterior.local_mean).float()
+    embed = 0.5 * (predicted - posterior.embed.detach().float()).pow(2).sum(-1).mean()
+    total = total + embed
+    return CVBLoss(total, contrastive, accuracy, reward, continuation, kl, vae_kl, vae_rec, variance, embed)

@@ -2,7 +2,9 @@
 ``CLWPOPolicy``: every network of CLWPO, so that ``model.policy`` alone is the complete, savable agent.
 
 Acting is decentralised (CTDE): agent ``i`` uses only its own observation, its own GRU state and its
-actor on its local latent ``s^i_t``. The recurrent state lives per flat env index and ``predict``
+actor on its own features ``f^i_t = [h^i_t, s^i_t, e^i_t]`` (GRU state, local-latent mean and encoder output,
+``world_model.py``);
+critics and values are centralised over every agent's features. The recurrent state lives per flat env index and ``predict``
 follows sb3-contrib ``RecurrentPPO``'s ``(obs, state, episode_start, deterministic)`` convention; the
 state is the tuple ``(h, s, a)`` of numpy arrays ``(n_envs, H)``, ``(n_envs, Z)``, ``(n_envs, A)``.
 """
@@ -38,7 +40,6 @@ class CLWPOPolicy(MultiAgentPolicy):
     :param mlp_dim: Hidden size of the world-model MLPs
     :param net_arch: Hidden sizes of actors, teammate models, critics and values
     :param contrastive: InfoNCE state model (True) or pixel reconstruction (False, CLWPO-rec_obs)
-    :param local_contrastive: Build the per-agent contrastive state model (``CLWPO(local_contrastive_weight=...)``)
     :param share_agent_params: One set of per-agent weights for all agents
     :param world_model_lr: Learning rate of the representation model and latent world
     :param mixed_precision: Run network passes under bf16 autocast
@@ -61,7 +62,6 @@ class CLWPOPolicy(MultiAgentPolicy):
         mlp_dim: int = 256,
         net_arch: list[int] | None = None,
         contrastive: bool = True,
-        local_contrastive: bool = False,
         share_agent_params: bool = False,
         world_model_lr: float = 3e-4,
         mixed_precision: bool = False,
@@ -81,7 +81,7 @@ class CLWPOPolicy(MultiAgentPolicy):
             embed_dim, hidden_dim, local_dim, global_dim, mlp_dim,
         )  # fmt: skip
         self.net_arch = net_arch if net_arch is not None else [256, 256]
-        self.contrastive, self.local_contrastive, self.share_agent_params = contrastive, local_contrastive, share_agent_params
+        self.contrastive, self.share_agent_params = contrastive, share_agent_params
         self.world_model_lr, self.mixed_precision = world_model_lr, mixed_precision
         self.head = make_action_head(action_space)
         self._build(lr_schedule)
@@ -99,20 +99,21 @@ class CLWPOPolicy(MultiAgentPolicy):
         self.world = LatentWorld(
             n, action_dim, self.global_dim, self.embed_dim, self.mlp_dim,
             decoder_target=decoder_target, local_dim=self.local_dim, hidden_dim=self.hidden_dim,  # type: ignore[arg-type]
-            local_contrast=self.local_contrastive, shared=shared,
         )  # fmt: skip
-        self.actor = AgentMLP(n, self.local_dim, self.net_arch, self.head.n_outputs, shared=shared)
+        feature_dim = self.representation.feature_dim
+        # LayerNorm in the hidden layers keeps the heads well conditioned whatever the features' scale (DreamerV3).
+        self.actor = AgentMLP(n, feature_dim, self.net_arch, self.head.n_outputs, shared=shared, layer_norm=True)
         # Agent i's model of teammate j is network i * n + j (Eq. 8-9); the diagonal ones are never trained or used.
-        self.teammates = AgentMLP(n * n, self.local_dim, self.net_arch, self.head.n_outputs)
+        self.teammates = AgentMLP(n * n, feature_dim, self.net_arch, self.head.n_outputs, layer_norm=True)
         n_q = self.head.n_actions if isinstance(self.head, CategoricalHead) else 1
-        # Shared twin critics over (s_t, teammates' actions, agent id), on the global latent.
-        self.critic = JointCritic(n, self.global_dim, action_dim, n_q, self.net_arch, 2, shared=True)
-        self.critic_target = JointCritic(n, self.global_dim, action_dim, n_q, self.net_arch, 2, shared=True)
+        # Shared twin critics over (every agent's features, teammates' actions, agent id).
+        self.critic = JointCritic(n, n * feature_dim, action_dim, n_q, self.net_arch, 2, shared=True)
+        self.critic_target = JointCritic(n, n * feature_dim, action_dim, n_q, self.net_arch, 2, shared=True)
         self.critic_target.load_state_dict(self.critic.state_dict())
         self.critic_target.requires_grad_(False)
-        # State values v_psi_i(s) of Eq. 12, one output per agent, with a slow target.
-        self.value = layer_norm_mlp(self.global_dim, self.net_arch[0], n, layers=len(self.net_arch))
-        self.value_target = layer_norm_mlp(self.global_dim, self.net_arch[0], n, layers=len(self.net_arch))
+        # State values v_psi_i of Eq. 12 on every agent's features, one output per agent, with a slow target.
+        self.value = layer_norm_mlp(n * feature_dim, self.net_arch[0], n, layers=len(self.net_arch))
+        self.value_target = layer_norm_mlp(n * feature_dim, self.net_arch[0], n, layers=len(self.net_arch))
         self.value_target.load_state_dict(self.value.state_dict())
         self.value_target.requires_grad_(False)
 
@@ -137,7 +138,6 @@ class CLWPOPolicy(MultiAgentPolicy):
             mlp_dim=self.mlp_dim,
             net_arch=self.net_arch,
             contrastive=self.contrastive,
-            local_contrastive=self.local_contrastive,
             share_agent_params=self.share_agent_params,
             world_model_lr=self.world_model_lr,
             mixed_precision=self.mixed_precision,
@@ -145,22 +145,22 @@ class CLWPOPolicy(MultiAgentPolicy):
         return data
 
     # --- networks -----------------------------------------------------------------------------
-    def act(self, local_latent: th.Tensor, deterministic: bool = False) -> ActionSample:
-        """Each agent's action from its own local latent ``s^i`` only (decentralised execution)."""
+    def act(self, features: th.Tensor, deterministic: bool = False) -> ActionSample:
+        """Each agent's action from its own features ``f^i = [h^i, s^i, e^i]`` only (decentralised execution)."""
         with self.autocast():
-            params = self.actor(local_latent)
+            params = self.actor(features)
         return self.head.sample(params, deterministic)
 
-    def teammate_params(self, latents: th.Tensor) -> th.Tensor:
+    def teammate_params(self, features: th.Tensor) -> th.Tensor:
         """
-        Agent i's model of teammate j on ``latents[..., i, j, :]``: ``(..., n_i, n_j, Z) -> (..., n_i, n_j, k)``.
+        Agent i's model of teammate j on ``features[..., i, j, :]``: ``(..., n_i, n_j, F) -> (..., n_i, n_j, k)``.
 
-        On real data every agent reads the same ``s^j`` (``local.unsqueeze(-3).expand(...)``); in imagination
-        row i holds the latents of agent i's own imagined trajectory.
+        On real data every agent reads the same ``f^j`` (``features.unsqueeze(-3).expand(...)``); in imagination
+        row i holds the features of agent i's own imagined trajectory.
         """
         n = self.n_agents
         with self.autocast():
-            out = self.teammates(latents.flatten(-3, -2))
+            out = self.teammates(features.flatten(-3, -2))
         return out.float().unflatten(-2, (n, n))
 
     # --- acting -------------------------------------------------------------------------------
@@ -202,7 +202,7 @@ class CLWPOPolicy(MultiAgentPolicy):
                 embed = self.representation.encoder(grouped)
             # Actors are trained on the local means, so they act on them; exploration comes from the actor.
             hidden, _, _, latent = self.representation.local_step(embed.float(), agent_state, sample=False)
-            sample = self.act(latent, deterministic)
+            sample = self.act(self.representation.features(hidden, latent, embed), deterministic)
         action = sample.action.reshape(n_envs, *sample.action.shape[2:]).cpu().numpy()
         new_state: NumpyState = (
             hidden.reshape(n_envs, -1).cpu().numpy(),

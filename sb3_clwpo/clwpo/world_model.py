@@ -5,10 +5,21 @@ Representation model, per agent ``i`` (agent-batched: one kernel call for all ag
 
 - f1, encoder: ``e^i_t = CNN(o^i_t)``;
 - f2, GRU: ``h^i_t = GRU(h^i_{t-1}, [s^i_{t-1}, a^i_{t-1}])``;
-- f3, MLP: ``s^i_t ~ N(mu, sigma)(h^i_t, e^i_t)``, the local latent agent ``i`` acts on;
+- f3, MLP: ``s^i_t ~ N(mu, sigma)(h^i_t, e^i_t)``, the local latent;
 
 and one shared state-inference VAE (f4): ``q(s_t | s^1_t..s^n_t)`` (encoder), ``p(s^i_t | s_t)``
 (decoder), prior ``N(0, I)``; ``s_t`` is the global latent.
+
+What the policies read (a departure from the paper, which gives agent ``i``'s actor ``s^i_t`` alone and the
+critics ``s_t``): agent ``i``'s *features* ``f^i_t = [h^i_t, mu^i_t, e^i_t]``, its GRU state, the mean of its
+local latent and its encoder output (``RepresentationModel.features``). Every Dreamer-family agent
+(DreamerV1-V3, MAMBA) reads ``[deter, stoch]``; the encoder output is added because the joint InfoNCE of
+Eq. 7 is satisfied by the agents' latents together, so one agent's own latent can leave out what its actor
+needs (on cooperative pong a ridge read-out of the ball's height relative to paddle 0 had R^2 -0.04 from its
+``[h, s]`` and 0.49 from its encoder output; docs/departures.md). Actors read their own agent's features
+(still decentralised); critics and values read all agents' features side by side. Imagination carries each
+agent's ``h^i`` forward with the same GRU (``imagine_hidden``) and predicts ``e^i`` from ``[h^i, s^i]`` with
+the embedding head (``predict_embed``), trained on real data with the CVB.
 
 Latent world: transition ``p(s_t | s_{t-1}, a_{t-1})`` on the global latent, a reward head with one
 output per agent, a continuation head (``1 - terminated``), and the "state model" of Eq. 7 that the
@@ -23,7 +34,6 @@ import torch.nn.functional as F
 from gymnasium import spaces
 from torch import nn
 
-from sb3_clwpo.clwpo.local_contrast import LocalStateModel
 from sb3_clwpo.common.encoders import AgentEncoder, is_pixel_space, make_agent_encoder
 from sb3_clwpo.common.layers import AgentLinear, AgentMLP
 
@@ -139,6 +149,9 @@ class RepresentationModel(nn.Module):
         self.local_head = AgentMLP(n_agents, hidden_dim + embed_dim, [mlp_dim], 2 * local_dim, nn.ELU, shared)
         self.vae_encoder = layer_norm_mlp(n_agents * local_dim, mlp_dim, 2 * global_dim)
         self.vae_decoder = layer_norm_mlp(global_dim, mlp_dim, n_agents * local_dim)
+        # e^i from [h^i, s^i], for the features of imagined states (which have no observation).
+        self.embed_head = AgentMLP(n_agents, hidden_dim + local_dim, [mlp_dim], embed_dim, nn.ELU, shared)
+        self.embed_dim = embed_dim
 
     def initial_state(self, batch: int, device: th.device) -> AgentState:
         n = self.n_agents
@@ -147,6 +160,23 @@ class RepresentationModel(nn.Module):
             th.zeros(batch, n, self.local_dim, device=device),
             th.zeros(batch, n, self.action_dim, device=device),
         )
+
+    @property
+    def feature_dim(self) -> int:
+        """Width of one agent's features ``f^i = [h^i, s^i, e^i]``."""
+        return self.hidden_dim + self.local_dim + self.embed_dim
+
+    def features(self, hidden: th.Tensor, local: th.Tensor, embed: th.Tensor) -> th.Tensor:
+        """Agent features ``f^i = [h^i, s^i, e^i]``: ``(..., n, H + Z + E)`` from the three parts, in fp32."""
+        return th.cat([hidden.float(), local.float(), embed.float()], dim=-1)
+
+    def predict_embed(self, hidden: th.Tensor, local: th.Tensor) -> th.Tensor:
+        """The embedding head: ``e^i`` predicted from ``[h^i, s^i]``, ``(..., n, H), (..., n, Z) -> (..., n, E)``."""
+        return th.tanh(self.embed_head(th.cat([hidden, local.to(hidden.dtype)], dim=-1)))
+
+    def imagine_hidden(self, hidden: th.Tensor, local: th.Tensor, action: th.Tensor) -> th.Tensor:
+        """The GRU (f2) one step on imagined ``s^i`` and ``a^i``: ``h^i_{t+1} = GRU(h^i_t, [s^i_t, a^i_t])``."""
+        return self.gru(th.cat([local, action.to(local.dtype)], dim=-1), hidden)
 
     def local_step(self, embed: th.Tensor, state: AgentState, sample: bool = True) -> tuple[th.Tensor, ...]:
         """One GRU + MLP step from ``e^i_t`` and the previous state; returns (h, mean, std, s)."""
@@ -204,8 +234,6 @@ class LatentWorld(nn.Module):
     :param decoder_target: Observation space to reconstruct when not contrastive (None: contrastive)
     :param local_dim: Local latent size (input of the pixel decoder)
     :param hidden_dim: GRU size (input of the pixel decoder)
-    :param local_contrast: Also build the per-agent state model of ``local_contrast.py`` (not in the paper)
-    :param shared: Share the per-agent state model's weights between agents
     """
 
     def __init__(
@@ -219,8 +247,6 @@ class LatentWorld(nn.Module):
         decoder_target: spaces.Box | None = None,
         local_dim: int = 32,
         hidden_dim: int = 128,
-        local_contrast: bool = False,
-        shared: bool = False,
     ) -> None:
         super().__init__()
         self.n_agents = n_agents
@@ -234,10 +260,6 @@ class LatentWorld(nn.Module):
         else:
             assert decoder_target is not None
             self.decoder = ObservationDecoder(decoder_target, n_agents, hidden_dim + local_dim, mlp_dim)
-        # Built last and only when asked for, so that the default model draws the same initial weights.
-        self.local_state: LocalStateModel | None = (
-            LocalStateModel(n_agents, local_dim, embed_dim, mlp_dim, contrast_dim, shared) if local_contrast else None
-        )
 
     def contrastive_anchors(self, global_latent: th.Tensor) -> th.Tensor:
         """InfoNCE's anchors (Eq. 7): ``(B, T, global_dim) -> (B * T, contrast_dim)``."""

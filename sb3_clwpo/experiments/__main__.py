@@ -1,11 +1,12 @@
 """
-Command line of the experiments: ``python -m sb3_clwpo.experiments {train,sweep,table,plot} ...``.
+Command line of the experiments: ``python -m sb3_clwpo.experiments {train,sweep,table,plot,probe} ...``.
 
     python -m sb3_clwpo.experiments train --algo clwpo --task pistonball_5 --seed 0 --episodes 1000
     python -m sb3_clwpo.experiments train --algo masac --task pistonball_5 --hyperparams learning_starts:2000 n_envs:2
     python -m sb3_clwpo.experiments sweep cpu --log-folder logs/cpu
     python -m sb3_clwpo.experiments table --log-folder logs/cpu --at 100,300
     python -m sb3_clwpo.experiments plot --log-folder logs/cpu
+    python -m sb3_clwpo.experiments probe logs/cpu/clwpo/cooperative_pong/seed_0 --json probe.json
 
 Each subcommand imports what it needs when it runs, so ``--help`` stays fast.
 """
@@ -84,6 +85,13 @@ def _plot(args: argparse.Namespace) -> int:
     return 0
 
 
+def _probe(args: argparse.Namespace) -> int:
+    from sb3_clwpo.experiments.probe import run_probe
+
+    print(run_probe(args.run_folder, args.episodes, args.steps, args.seed, args.device, args.out, args.json))
+    return 0
+
+
 def make_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="python -m sb3_clwpo.experiments", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -135,6 +143,22 @@ def make_parser() -> argparse.ArgumentParser:
     plot.add_argument("--algos", nargs="+")
     plot.add_argument("--tasks", nargs="+")
     plot.set_defaults(handler=_plot)
+
+    probe = commands.add_parser(
+        "probe", help="diagnostics of a trained CLWPO or MASAC run: Q vs returns, input spread, ridge read-outs of the game"
+    )
+    probe.add_argument("run_folder", metavar="RUN_FOLDER", help="<log-folder>/<algo>/<task>/seed_<n>/ of a finished run")
+    probe.add_argument(
+        "--episodes", type=int, default=20, help="episodes of the Q-return correlation (at least this many are played)"
+    )
+    probe.add_argument(
+        "--steps", type=int, default=5_000, help="team steps for the input spread and read-outs (whole episodes)"
+    )
+    probe.add_argument("--seed", type=int, default=123, help="seed of the probe's env and of the policy's sampling")
+    probe.add_argument("--device", default="cpu", help="torch device of the model")
+    probe.add_argument("--out", help="also write the report to this file")
+    probe.add_argument("--json", help="write the numbers as JSON to this file")
+    probe.set_defaults(handler=_probe)
     return parser
 
 

@@ -1,0 +1,387 @@
+"""
+``probe``: diagnostics of a trained CLWPO or MASAC run folder (``<log-folder>/<algo>/<task>/seed_<n>/``).
+
+It plays episodes with the model's own stochastic policy (as in training) on one env copy built with the
+run's env settings (``config.yml``), runs the model's networks over each whole episode and reports:
+
+1. Q-return correlation: the first critic's ``Q(s_t, a_t)`` of the actions taken, for every agent and step of
+   the first ``episodes`` episodes, against the discounted return that followed,
+   ``G_t = sum_k gamma^k r_{t+1+k}`` (rewards only: the soft Q also counts entropy bonuses, and time-limit
+   ends are not bootstrapped), as ``corr(Q, G)`` over all agents and rows, with the means of both;
+2. between-state spread of the actor's input and of the critics' input: the std over states of each
+   dimension, averaged over dimensions (and agents), with the mean ``|value|`` per dimension for scale;
+3. ridge R^2 of the task's decision variables (``probe_state``) from the encoder output, the actor's input
+   and the critics' input of each agent: standardised inputs, ridge strength picked on the last fifth of the
+   first 70% of episodes, R^2 on the last 30% (1: a linear read-out recovers it; 0: no better than the mean).
+   Tasks without a state reader (``pursuit``) skip it with a note.
+
+The inputs: CLWPO's encoder output is ``Posterior.embed``; its actor reads agent ``i``'s features
+``f^i_t = [h^i_t, s^i_t, e^i_t]`` (GRU state, local-latent mean and encoder output) and its critics every
+agent's features side by side.
+MASAC's actor reads its encoder features and its critics those of every agent side by side.
+
+Usage::
+
+    python -m sb3_clwpo.experiments probe logs/cpu/clwpo/cooperative_pong/seed_0 --out probe.txt --json probe.json
+"""
+
+import json
+import sys
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import numpy as np
+import torch as th
+import yaml
+from gymnasium import spaces
+from stable_baselines3.common.base_class import BaseAlgorithm
+
+from sb3_clwpo.common.envs import MultiAgentVecEnv, make_vec_env
+from sb3_clwpo.experiments import runs
+from sb3_clwpo.experiments.config import split_hyperparams
+from sb3_clwpo.experiments.probe_state import StateReader, ridge_r2, state_reader
+from sb3_clwpo.experiments.registry import ALGOS
+
+SUPPORTED_CLASSES = ("sb3_clwpo:CLWPO", "sb3_clwpo:MASAC")
+DEFAULT_EPISODES, DEFAULT_STEPS, DEFAULT_SEED = 20, 5_000, 123
+TEST_FRACTION = 0.3
+SOURCES = {"encoder": "encoder output", "actor_input": "actor input", "critic_input": "critics' input"}
+
+
+class Episode(NamedTuple):
+    """One played episode of one env copy; row ``t`` is the observation and the action taken on it."""
+
+    obs: np.ndarray  # (T, n, *obs_shape) as the env returned them
+    actions: np.ndarray  # (T, n) discrete or (T, n, A) scaled to [-1, 1] (the replay buffer's actions)
+    rewards: np.ndarray  # (T, n) float64, reward after the action of row t
+    state: np.ndarray | None  # (T, n, V) the decision variables, None without a state reader
+    terminated: bool  # ended by the game (not the time limit)
+
+
+class Inputs(NamedTuple):
+    """What the networks read over one episode, and the first critic's value of the actions taken."""
+
+    encoder: np.ndarray  # (T, n, E)
+    actor_input: np.ndarray  # (T, n, F)
+    critic_input: np.ndarray  # (T, n * F)
+    q: np.ndarray  # (T, n)
+
+
+def supported_algos() -> list[str]:
+    """Registry names whose models ``probe`` reads (CLWPO, its ablations and MASAC)."""
+    return [name for name, spec in ALGOS.items() if spec.algo_class in SUPPORTED_CLASSES]
+
+
+def _train_hint(path: Path) -> str:
+    """The ``experiments train`` command that writes ``path`` (its ``command.txt`` when there is one)."""
+    if (path / runs.COMMAND).is_file():
+        return (path / runs.COMMAND).read_text().strip()
+    command = "python -m sb3_clwpo.experiments train"
+    if path.name.startswith("seed_") and path.name[5:].isdigit() and len(path.parts) >= 3:
+        algo, task, log_folder = path.parent.parent.name, path.parent.name, path.parent.parent.parent
+        return f"{command} --algo {algo} --task {task} --seed {path.name[5:]} --log-folder {log_folder}"
+    return f"{command} --algo ALGO --task TASK --seed SEED --log-folder LOG_FOLDER"
+
+
+def load_run(run_folder: str | Path, device: str = "cpu") -> tuple[dict[str, Any], BaseAlgorithm]:
+    """
+    ``config.yml`` and the final model of a run folder.
+
+    :raises FileNotFoundError: The folder lacks ``config.yml`` or ``model.zip`` (the message says how to train it)
+    :raises ValueError: The run's algorithm is not CLWPO or MASAC
+    """
+    path = Path(run_folder)
+    missing = [name for name in (runs.CONFIG, runs.MODEL) if not (path / name).is_file()]
+    if missing:
+        raise FileNotFoundError(
+            f"RUN_FOLDER {path} has no {' or '.join(missing)}: it is not a finished run. "
+            f"Train it first with `{_train_hint(path)}`, then probe that run folder."
+        )
+    config = yaml.safe_load((path / runs.CONFIG).read_text()) or {}
+    algo = config.get("algo")
+    spec = ALGOS.get(str(algo))
+    if spec is None or spec.algo_class not in SUPPORTED_CLASSES:
+        kind = f" ({spec.algo_class})" if spec is not None else ""
+        raise ValueError(
+            f"RUN_FOLDER {path} is a {algo!r}{kind} run; probe supports CLWPO and MASAC runs only "
+            f"(algos {', '.join(supported_algos())}). Probe one of those runs instead."
+        )
+    if "task" not in config:
+        raise ValueError(f"{path / runs.CONFIG} names no task; probe a run folder written by `experiments train`.")
+    model = spec.load_class().load(str(path / runs.MODEL), device=device)
+    model.policy.set_training_mode(False)
+    return config, model
+
+
+def probe_env(config: Mapping[str, Any], seed: int) -> MultiAgentVecEnv:
+    """One in-process copy of the run's task with the run's env settings (``n_envs`` 1, ``num_cpus`` 0)."""
+    env_kwargs, _, _ = split_hyperparams(config.get("hyperparams") or {})
+    env_kwargs.pop("n_envs", None)
+    env_kwargs.pop("num_cpus", None)
+    return make_vec_env(config["task"], n_envs=1, seed=seed, **env_kwargs)
+
+
+def play(model: BaseAlgorithm, env: MultiAgentVecEnv, episodes: int, steps: int, reader: StateReader | None) -> list[Episode]:
+    """Whole episodes of the model's stochastic policy on one copy, until there are ``episodes`` and ``steps`` steps."""
+    obs, state = env.reset(), None
+    start = np.ones(env.num_envs, dtype=bool)
+    box = isinstance(model.action_space, spaces.Box)
+    played: list[Episode] = []
+    rows: dict[str, list[np.ndarray]] = {"obs": [], "actions": [], "rewards": [], "state": []}
+    total = 0  # steps of the finished episodes
+    while len(played) < episodes or total < steps:
+        # CLWPO carries its recurrent state; MASAC's predict passes it through as None.
+        action, state = model.predict(obs, state=state, episode_start=start, deterministic=False)  # type: ignore[arg-type]
+        rows["obs"].append(np.asarray(obs))
+        rows["actions"].append(model.policy.scale_action(action) if box else np.asarray(action))
+        if reader is not None:
+            rows["state"].append(reader(env))
+        obs, reward, dones, infos = env.step(action)
+        rows["rewards"].append(np.asarray(reward, dtype=np.float64))
+        start = dones
+        if dones[0]:
+            total += len(rows["rewards"])
+            truncated = bool(infos[0].get("TimeLimit.truncated", False))
+            stacked = {key: np.stack(value) if value else None for key, value in rows.items()}
+            played.append(Episode(stacked["obs"], stacked["actions"], stacked["rewards"], stacked["state"], not truncated))  # type: ignore[arg-type]
+            rows = {key: [] for key in rows}
+    return played
+
+
+def _taken_q(model: BaseAlgorithm, state: th.Tensor, actions: th.Tensor) -> th.Tensor:
+    """The first critic's ``Q(s_t, a_t)`` of the actions taken: ``(T, D), (T, n[, A]) -> (T, n)``."""
+    policy: Any = model.policy
+    encoded = policy.head.encode(actions)
+    if isinstance(model.action_space, spaces.Box):
+        return policy.q_values(state, encoded, own_actions=encoded)[0].squeeze(-1)
+    q = policy.q_values(state, encoded)[0]  # (T, n, n_actions)
+    return q.gather(-1, actions.long().unsqueeze(-1)).squeeze(-1)
+
+
+@th.no_grad()
+def clwpo_inputs(model: BaseAlgorithm, episode: Episode) -> Inputs:
+    """CLWPO's representation pass over one whole episode (``a_{t-1}`` zero at its start), as in training."""
+    policy: Any = model.policy
+    actions = th.as_tensor(episode.actions, device=policy.device)
+    encoded = policy.head.encode(actions)
+    prev = th.zeros_like(encoded)
+    prev[1:] = encoded[:-1]
+    is_first = th.zeros(1, len(actions), device=policy.device)
+    is_first[:, 0] = 1.0
+    obs = th.as_tensor(episode.obs, device=policy.device).unsqueeze(0)
+    with policy.autocast():
+        posterior = policy.representation.observe(obs, prev.unsqueeze(0), is_first)
+    features = policy.representation.features(posterior.hidden, posterior.local_mean, posterior.embed)[0]  # (T, n, F)
+    critic = features.flatten(-2)
+    q = _taken_q(model, critic, actions)
+    return Inputs(*(x.float().cpu().numpy().astype(np.float64) for x in (posterior.embed[0], features, critic, q)))
+
+
+@th.no_grad()
+def masac_inputs(model: BaseAlgorithm, episode: Episode, chunk: int = 512) -> Inputs:
+    """MASAC's encoder features (its actors' input) over one episode, in chunks, and its critics' joint state."""
+    policy: Any = model.policy
+    obs = th.as_tensor(episode.obs, device=policy.device)
+    features = th.cat([policy.encode(part) for part in obs.split(chunk)])  # (T, n, F)
+    critic = features.flatten(-2)
+    q = _taken_q(model, critic, th.as_tensor(episode.actions, device=policy.device))
+    arrays = [x.float().cpu().numpy().astype(np.float64) for x in (features, critic, q)]
+    return Inputs(arrays[0], arrays[0], arrays[1], arrays[2])
+
+
+def discounted_returns(rewards: np.ndarray, gamma: float) -> np.ndarray:
+    """``G_t = r_{t+1} + gamma G_{t+1}`` backwards over one episode (0 after its end), ``(T, n)``."""
+    returns, following = np.zeros_like(rewards), np.zeros(rewards.shape[1:])
+    for t in range(len(rewards) - 1, -1, -1):
+        following = rewards[t] + gamma * following
+        returns[t] = following
+    return returns
+
+
+def correlation(a: np.ndarray, b: np.ndarray) -> float:
+    """Pearson correlation of the flattened arrays; nan when either is constant."""
+    a, b = a.ravel(), b.ravel()
+    if len(a) < 2 or np.ptp(a) == 0 or np.ptp(b) == 0:
+        return float("nan")
+    return float(np.corrcoef(a, b)[0, 1])
+
+
+def _spread(name: str, x: np.ndarray) -> dict[str, float]:
+    """Std over rows (axis 0) per dimension and mean ``|value|`` per dimension, both averaged over the rest."""
+    return {f"{name}_std": float(x.std(0).mean()), f"{name}_mean_abs": float(np.abs(x).mean())}
+
+
+def _read_outs(
+    inputs: list[Inputs], played: list[Episode], reader: StateReader, agents: tuple[str, ...]
+) -> tuple[dict[str, Any], int, int]:
+    """Section 3: ``{agent: {source: {variable: R^2}}}`` and the train and test row counts."""
+    episode = np.concatenate([np.full(len(ep.rewards), index) for index, ep in enumerate(played)])
+    cut = np.quantile(np.arange(len(played)), 1.0 - TEST_FRACTION)
+    train, test = np.flatnonzero(episode <= cut), np.flatnonzero(episode > cut)
+    state = np.concatenate([ep.state for ep in played if ep.state is not None])  # (rows, n, V)
+    variables = range(state.shape[-1])
+    r2: dict[str, Any] = {agent: {source: {} for source in SOURCES} for agent in agents}
+    features = {source: np.concatenate([getattr(x, source) for x in inputs]) for source in SOURCES}
+    # The critics' input is one joint state for every agent: one fit serves every agent's targets.
+    joint = ridge_r2(features["critic_input"], [state[:, i, v] for i in range(len(agents)) for v in variables], train, test)
+    for i, agent in enumerate(agents):
+        for source in ("encoder", "actor_input"):
+            scores = ridge_r2(features[source][:, i], [state[:, i, v] for v in variables], train, test)
+            r2[agent][source] = dict(zip(reader.variables, scores, strict=True))
+        r2[agent]["critic_input"] = dict(
+            zip(reader.variables, joint[i * len(variables) : (i + 1) * len(variables)], strict=True)
+        )
+    return r2, len(train), len(test)
+
+
+def probe(
+    run_folder: str | Path,
+    episodes: int = DEFAULT_EPISODES,
+    steps: int = DEFAULT_STEPS,
+    seed: int = DEFAULT_SEED,
+    device: str = "cpu",
+) -> dict[str, Any]:
+    """
+    The numbers of the report (see the module docstring) of one run folder.
+
+    :param run_folder: A finished run folder of a CLWPO or MASAC run
+    :param episodes: Episodes of section 1 (at least this many are played)
+    :param steps: Team steps for sections 2 and 3 (whole episodes are played until there are this many)
+    :param seed: Seed of the probe's env and of the policy's action sampling
+    :param device: Torch device of the model
+    :return: A JSON-ready mapping (``q_return_corr``, ``actor_input_std``, ``critic_input_std``, ``r2`` ...)
+    """
+    if episodes < 1:
+        raise ValueError(f"episodes (--episodes) must be >= 1, got {episodes}; pass a positive number of episodes.")
+    if steps < 0:
+        raise ValueError(f"steps (--steps) must be >= 0, got {steps}; pass 0 to play --episodes episodes only.")
+    config, model = load_run(run_folder, device)
+    print(f"probe: playing {run_folder} for at least {episodes} episodes and {steps} steps ...", file=sys.stderr)
+    task = config["task"]
+    reader = state_reader(task)
+    agents = tuple(model.env_layout.agent_ids)  # type: ignore[attr-defined]
+    th.manual_seed(seed)
+    env = probe_env(config, seed)
+    try:
+        played = play(model, env, episodes, steps, reader)
+    finally:
+        env.close()
+    inputs = [(clwpo_inputs if hasattr(model.policy, "representation") else masac_inputs)(model, ep) for ep in played]
+
+    q = np.concatenate([x.q for x in inputs[:episodes]])
+    g = np.concatenate([discounted_returns(ep.rewards, model.gamma) for ep in played[:episodes]])  # type: ignore[attr-defined]
+    actor = np.concatenate([x.actor_input for x in inputs])
+    critic = np.concatenate([x.critic_input for x in inputs])
+    report: dict[str, Any] = {
+        "run_folder": str(run_folder),
+        "model": str(Path(run_folder) / runs.MODEL),
+        "algo": config["algo"],
+        "model_class": type(model).__name__,
+        "task": task,
+        "seed": config.get("seed"),
+        "probe_seed": seed,
+        "agents": list(agents),
+        "gamma": float(model.gamma),  # type: ignore[attr-defined]
+        "alpha": [float(a) for a in model.log_ent_coef.detach().exp().cpu()],  # type: ignore[attr-defined]
+        "episodes_played": len(played),
+        "steps_played": int(sum(len(ep.rewards) for ep in played)),
+        "terminated_episodes": int(sum(ep.terminated for ep in played)),
+        "q_return_episodes": min(episodes, len(played)),
+        "q_return_rows": int(q.size),
+        "q_return_corr": correlation(q, g),
+        "mean_q": float(q.mean()),
+        "mean_return": float(g.mean()),
+        "encoder_dim": int(inputs[0].encoder.shape[-1]),
+        "actor_input_dim": int(actor.shape[-1]),
+        "critic_input_dim": int(critic.shape[-1]),
+        **_spread("actor_input", actor),
+        **_spread("critic_input", critic),
+        **dict.fromkeys(("r2", "r2_variables", "r2_note", "r2_train_rows", "r2_test_rows")),
+    }
+    if reader is None:
+        report["r2_note"] = f"task {task!r} has no game-state reader (readers: cooperative_pong and the pistonball tasks)"
+    elif len(played) < 2:
+        report["r2_note"] = "fewer than 2 episodes were played; raise --steps or --episodes to split train and test episodes"
+    else:
+        report["r2"], report["r2_train_rows"], report["r2_test_rows"] = _read_outs(inputs, played, reader, agents)
+        report["r2_variables"] = dict(zip(reader.variables, reader.labels, strict=True))
+    return report
+
+
+def _num(value: float | None) -> str:
+    return "nan" if value is None or not np.isfinite(value) else f"{value:.3f}"
+
+
+def format_report(report: Mapping[str, Any]) -> str:
+    """The printed report of ``probe``'s numbers."""
+    alpha = np.array(report["alpha"])
+    lines = [
+        f"probe of {report['run_folder']} (model {report['model']})",
+        f"{report['model_class']} (algo {report['algo']}) on {report['task']}, run seed {report['seed']}; "
+        f"probe seed {report['probe_seed']}, the model's stochastic policy",
+        f"played {report['episodes_played']} episodes, {report['steps_played']} steps "
+        f"({report['terminated_episodes']} ended by the game, the others by the time limit)",
+        "",
+        f"1. Q-return correlation (first critic, actions taken; first {report['q_return_episodes']} episodes, "
+        f"{report['q_return_rows']} agent-steps)",
+        f"   gamma {report['gamma']:.3f}; temperatures alpha mean {_num(alpha.mean())} "
+        f"(min {_num(alpha.min())}, max {_num(alpha.max())})",
+        f"   corr(Q, G) {_num(report['q_return_corr'])} | mean Q {_num(report['mean_q'])} | "
+        f"mean G {_num(report['mean_return'])}",
+        "   (G sums rewards only: the soft Q also counts entropy bonuses; time-limit ends are not bootstrapped)",
+        "",
+        "2. Between-state spread of the inputs (std over states per dimension, averaged over dimensions and agents)",
+        "   input             | dims | std   | mean |value|",
+    ]
+    for name, key in (("actor (per agent)", "actor_input"), ("critics (joint)", "critic_input")):
+        lines.append(
+            f"   {name:17s} | {report[key + '_dim']:4d} | {_num(report[key + '_std'])} | {_num(report[key + '_mean_abs'])}"
+        )
+    lines.append("")
+    if report["r2"] is None:
+        lines.append(f"3. Ridge R^2 of the decision variables: skipped, {report['r2_note']}.")
+        return "\n".join(lines)
+    labels = report["r2_variables"]
+    lines.append(
+        f"3. Ridge R^2 on the last {TEST_FRACTION:.0%} of episodes ({report['r2_train_rows']} train rows, "
+        f"{report['r2_test_rows']} test rows; 1: linear read-out, 0: no better than the mean)"
+    )
+    width = max(5, *(len(agent) for agent in report["r2"]))
+    header = " | ".join(f"{label:>6s}" for label in labels.values())
+    lines.append(f"   {'agent':{width}s} | {'input':14s} | dims | {header}")
+    for agent, by_source in report["r2"].items():
+        for source, scores in by_source.items():
+            row = " | ".join(f"{_num(scores[key]):>{max(6, len(label))}s}" for key, label in labels.items())
+            lines.append(f"   {agent:{width}s} | {SOURCES[source]:14s} | {report[source + '_dim']:4d} | {row}")
+    return "\n".join(lines)
+
+
+def _jsonable(value: Any) -> Any:
+    """Non-finite floats as None (strict JSON)."""
+    if isinstance(value, dict):
+        return {key: _jsonable(item) for key, item in value.items()}
+    if isinstance(value, list | tuple):
+        return [_jsonable(item) for item in value]
+    if isinstance(value, float) and not np.isfinite(value):
+        return None
+    return value
+
+
+def run_probe(
+    run_folder: str | Path,
+    episodes: int = DEFAULT_EPISODES,
+    steps: int = DEFAULT_STEPS,
+    seed: int = DEFAULT_SEED,
+    device: str = "cpu",
+    out: str | Path | None = None,
+    json_path: str | Path | None = None,
+) -> str:
+    """``probe`` and ``format_report``; writes the text to ``out`` and the numbers to ``json_path`` when given."""
+    report = probe(run_folder, episodes, steps, seed, device)
+    text = format_report(report)
+    for path, content in ((out, text + "\n"), (json_path, json.dumps(_jsonable(report), indent=2) + "\n")):
+        if path is not None:
+            Path(path).parent.mkdir(parents=True, exist_ok=True)
+            Path(path).write_text(content)
+    return text
