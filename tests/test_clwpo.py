@@ -363,6 +363,17 @@ def test_bad_arguments() -> None:
     for weight in (-0.5, float("inf")):
         with pytest.raises(ValueError, match="critic_representation_weight"):
             CLWPO("CnnPolicy", env, critic_representation_weight=weight)
+    with pytest.raises(ValueError, match="variance_weight"):
+        CLWPO("CnnPolicy", env, variance_weight=-1.0)
+    with pytest.raises(ValueError, match="kl_balance"):
+        CLWPO("CnnPolicy", env, kl_balance=1.5)
+    with pytest.raises(ValueError, match="contrastive_temperature"):
+        CLWPO("CnnPolicy", env, contrastive_temperature=0.0)
+    # The algorithm's own arguments are not silently overridden by the same setting in policy_kwargs.
+    with pytest.raises(ValueError, match=r"contrastive=\.\.\. to CLWPO itself"):
+        CLWPO("CnnPolicy", env, contrastive=True, policy_kwargs={"contrastive": False})
+    with pytest.raises(ValueError, match="world_model_learning_rate"):
+        CLWPO("CnnPolicy", env, policy_kwargs={"world_model_lr": 1e-3})
     with pytest.raises(ValueError, match="longer than an episode"):
         CLWPO("CnnPolicy", env, seq_len=17)  # max_cycles=15: 16 rows at most
     with pytest.raises(ValueError, match='Use "CnnPolicy"'):
