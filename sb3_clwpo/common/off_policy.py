@@ -150,6 +150,14 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
 
     @classmethod
     def load(cls, path: Any, env: GymEnv | None = None, *args: Any, **kwargs: Any) -> Any:  # type: ignore[override]
+        """
+        SB3's ``load``, with the env layout checked and a clear error for files that are not a save of this class.
+
+        **Security:** SB3 save files hold cloudpickled Python objects (the policy class, schedules, spaces), so
+        loading a zip from an untrusted source can run arbitrary code. Load only files you or someone you trust
+        wrote; to share a model safely, share ``model.policy.state_dict()`` (loaded with
+        ``torch.load(..., weights_only=True)``) and the constructor arguments instead.
+        """
         if env is not None:
             check_multi_agent_env(env)
         try:
