@@ -1,6 +1,7 @@
 """Experiments CLI: hyperparameters, run folders, resumable sweeps, Table 1 numbers by hand, plots, entry point."""
 
 import csv
+import shutil
 import subprocess
 import sys
 from collections.abc import Sequence
@@ -324,6 +325,11 @@ def test_cli_table_and_marks(synthetic_logs: Path, tmp_path: Path, capsys: pytes
     assert hits.loc[("pistonball_5", "clwpo", 0), "episode"] == 50  # 40 <= 45 from the first window on
     with pytest.raises(SystemExit):
         main(["table", "--log-folder", str(tmp_path / "nothing")])
+    # Without --out, the table goes beside the runs it reads, never into the repository's benchmarks/results.
+    beside = tmp_path / "beside"
+    shutil.copytree(synthetic_logs, beside)
+    assert main(["table", "--log-folder", str(beside), "--at", "60", "--reps", "100"]) == 0
+    assert (beside / "table.md").is_file() and (beside / "table.csv").is_file()
 
 
 # --- plot -----------------------------------------------------------------------------------------------

@@ -18,8 +18,6 @@ from collections.abc import Sequence
 from sb3_clwpo.experiments.paper import TARGET_WINDOW
 from sb3_clwpo.experiments.registry import ALGOS
 
-DEFAULT_OUT = "benchmarks/results"
-
 
 def parse_marks(text: str) -> list[int]:
     """``"1000,2000"``, ``"1K,2K"`` or ``"250,500"`` -> episode marks."""
@@ -72,7 +70,8 @@ def _table(args: argparse.Namespace) -> int:
     from sb3_clwpo.experiments.table import make_tables
 
     targets = dict(args.target or [])
-    text = make_tables(args.log_folder, args.out, args.at, targets, args.window, args.reps, args.algos, args.tasks)
+    out = args.out or args.log_folder[0]
+    text = make_tables(args.log_folder, out, args.at, targets, args.window, args.reps, args.algos, args.tasks)
     print(text)
     return 0
 
@@ -80,7 +79,7 @@ def _table(args: argparse.Namespace) -> int:
 def _plot(args: argparse.Namespace) -> int:
     from sb3_clwpo.experiments.plot import make_plots
 
-    for path in make_plots(args.log_folder, args.out, args.smooth, args.algos, args.tasks):
+    for path in make_plots(args.log_folder, args.out or args.log_folder[0], args.smooth, args.algos, args.tasks):
         print(f"wrote {path}")
     return 0
 
@@ -128,7 +127,7 @@ def make_parser() -> argparse.ArgumentParser:
     table = commands.add_parser("table", help="Table 1, IQM and time-to-target from run folders (Markdown and CSV)")
     table.add_argument("--log-folder", nargs="+", default=["logs"])
     table.add_argument("--at", type=parse_marks, default=[1000, 2000], help="episode marks, e.g. 1K,2K or 250,500")
-    table.add_argument("--out", default=DEFAULT_OUT)
+    table.add_argument("--out", help="folder of table.md and the CSVs (default: the first --log-folder)")
     table.add_argument("--target", type=parse_target, nargs="+", metavar="TASK:STEPS", help="time-to-target thresholds")
     table.add_argument("--window", type=int, default=TARGET_WINDOW, help="episodes averaged for time-to-target")
     table.add_argument("--reps", type=int, default=2_000, help="bootstrap replications of the IQM intervals")
@@ -138,7 +137,7 @@ def make_parser() -> argparse.ArgumentParser:
 
     plot = commands.add_parser("plot", help="Fig. 2 (team return vs episodes) and Fig. 5 ablation panels as PNG")
     plot.add_argument("--log-folder", nargs="+", default=["logs"])
-    plot.add_argument("--out", default=DEFAULT_OUT)
+    plot.add_argument("--out", help="folder of the PNGs (default: the first --log-folder)")
     plot.add_argument("--smooth", type=int, default=50, help="episodes of the trailing mean of each run's returns")
     plot.add_argument("--algos", nargs="+")
     plot.add_argument("--tasks", nargs="+")
