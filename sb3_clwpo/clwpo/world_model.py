@@ -182,6 +182,10 @@ class RepresentationModel(nn.Module):
         """One GRU + MLP step from ``e^i_t`` and the previous state; returns (h, mean, std, s)."""
         hidden = self.gru(th.cat([state.latent, state.action], dim=-1), state.hidden)
         mean, std = _gaussian(self.local_head(th.cat([hidden, embed.to(hidden.dtype)], dim=-1)))
+        # Bounded like the encoder output: nothing in Eq. 7 penalises the local latents' scale (the KL terms act
+        # on the global latent), and under the critics' and the embedding head's gradients it drifted until the
+        # VAE's reconstruction of it (vae_rec) grew from 10 to 350 and swamped the encoder's other signals.
+        mean = th.tanh(mean)
         latent = mean + std * th.randn_like(std) if sample else mean
         return hidden, mean, std, latent
 
