@@ -416,3 +416,16 @@ def test_learns_a_cooperative_team_task() -> None:
     model.learn(2000)
     returns, _ = evaluate_team_policy(model, make_vec_env(VectorTeamEnv, n_envs=1, seed=100), 20, deterministic=True)
     assert float(np.mean(returns)) >= 7.5
+
+
+def test_recurrent_state_from_another_number_of_envs_is_named(trained: CLWPO) -> None:
+    _, state = trained.predict(tiny_env(n_envs=2).reset())
+    obs = tiny_env(n_envs=1).reset()
+    with pytest.raises(ValueError, match=r"state must be the \(h, s, a\) tuple .* for these 5 envs.*state=None"):
+        trained.predict(obs, state=state)
+
+
+@pytest.mark.parametrize("learning_rate", ["0.001", None, True])
+def test_learning_rate_must_be_a_number_or_schedule(learning_rate: object) -> None:
+    with pytest.raises(ValueError, match=r"learning_rate must be a float or a schedule.*learning_rate=3e-4"):
+        CLWPO("CnnPolicy", tiny_env(), learning_rate=learning_rate)  # type: ignore[arg-type]

@@ -472,10 +472,26 @@ def test_make_vec_env_errors(task: Any, error: type[Exception], match: str) -> N
         make_vec_env(task, image_size=16)
 
 
-@pytest.mark.parametrize("n_envs", [0, -1])
-def test_make_vec_env_needs_a_copy(n_envs: int) -> None:
-    with pytest.raises(ValueError, match=rf"n_envs must be >= 1, got {n_envs}"):
+@pytest.mark.parametrize("n_envs", [0, -1, "4", 2.0, True])
+def test_make_vec_env_needs_a_copy(n_envs: Any) -> None:
+    # A string, a float or a bool names the argument and the fix instead of a TypeError from a comparison.
+    with pytest.raises(ValueError, match=r"n_envs must be an int >= 1, got .*pass e.g. n_envs=1"):
         make_vec_env("pistonball_5", n_envs=n_envs)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"seed": -1}, r"seed must be None or an int >= 0"),
+        ({"seed": "0"}, r"seed must be None or an int >= 0"),
+        ({"frame_stack": 0}, r"frame_stack must be an int >= 1"),
+        ({"image_size": "64"}, r"image_size must be an int >= 1"),
+        ({"num_cpus": -2}, r"num_cpus must be an int >= 0"),
+    ],
+)
+def test_make_vec_env_bad_settings(kwargs: dict[str, Any], match: str) -> None:
+    with pytest.raises(ValueError, match=match):
+        make_vec_env("pistonball_5", **kwargs)
 
 
 @pytest.mark.parametrize(

@@ -325,6 +325,11 @@ def test_cli_table_and_marks(synthetic_logs: Path, tmp_path: Path, capsys: pytes
     assert hits.loc[("pistonball_5", "clwpo", 0), "episode"] == 50  # 40 <= 45 from the first window on
     with pytest.raises(SystemExit):
         main(["table", "--log-folder", str(tmp_path / "nothing")])
+    # A misspelled task is a one-line usage error, not a traceback from inside train().
+    with pytest.raises(SystemExit) as stopped:
+        main(["train", "--algo", "clwpo", "--task", "pistonbal"])
+    assert stopped.value.code == 2
+    assert "unknown task 'pistonbal'; choose one of" in capsys.readouterr().err
     # Without --out, the table goes beside the runs it reads, never into the repository's benchmarks/results.
     beside = tmp_path / "beside"
     shutil.copytree(synthetic_logs, beside)

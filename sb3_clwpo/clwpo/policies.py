@@ -194,6 +194,12 @@ class CLWPOPolicy(MultiAgentPolicy):
         grouped = self.group_by_copy(obs_tensor)
         if state is None:
             state = self.initial_numpy_state(n_envs)
+        elif len(state) != 3 or any(np.shape(x)[0] != n_envs for x in state):
+            shapes = [np.shape(x) for x in state] if isinstance(state, tuple | list) else type(state).__name__
+            raise ValueError(
+                f"state must be the (h, s, a) tuple that predict returned for these {n_envs} envs, got {shapes}. "
+                "Pass state=None (with episode_start all ones) to start new episodes, e.g. after changing the number of envs."
+            )
         keep = 1.0 - (np.zeros(n_envs) if episode_start is None else np.asarray(episode_start, dtype=np.float32))
         with th.no_grad():
             keep_t = th.as_tensor(keep, dtype=th.float32, device=self.device).view(-1, n, 1)

@@ -334,8 +334,13 @@ def make_vec_env(
     :param env_kwargs: Extra keyword arguments for the PettingZoo env constructor
     :return: The vectorised env
     """
-    if n_envs < 1:
-        raise ValueError(f"n_envs must be >= 1, got {n_envs}.")
+    for name, value, low in (("n_envs", n_envs, 1), ("image_size", image_size, 1), ("frame_stack", frame_stack, 1),
+                             ("num_cpus", num_cpus, 0)):  # fmt: skip
+        if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < low:
+            kind = type(value).__name__
+            raise ValueError(f"{name} must be an int >= {low}, got {value!r} ({kind}); pass e.g. {name}={max(low, 1)}.")
+    if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0):
+        raise ValueError(f"seed must be None or an int >= 0 (numpy and gymnasium seeds are unsigned), got {seed!r}.")
     if isinstance(task, str):
         if task not in TASKS:
             raise ValueError(f"Unknown task {task!r}. Known tasks: {sorted(TASKS)}; or pass a ParallelEnv factory.")

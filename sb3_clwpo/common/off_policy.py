@@ -84,6 +84,11 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
         replay_buffer_kwargs: dict[str, Any] | None = None,
         **kwargs: Any,
     ) -> None:
+        if isinstance(learning_rate, bool) or not (isinstance(learning_rate, int | float) or callable(learning_rate)):
+            raise ValueError(
+                f"learning_rate must be a float or a schedule (a callable of the remaining progress), got "
+                f"{learning_rate!r} ({type(learning_rate).__name__}); pass e.g. learning_rate=3e-4."
+            )
         self.env_layout: MultiAgentLayout | None = None
         if env is not None:
             vec_env = check_multi_agent_env(env)

@@ -165,7 +165,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = make_parser()
     args = parser.parse_args(argv)
     if args.command == "train":
-        # Errors inside a training keep their traceback.
+        from sb3_clwpo.common.envs import TASKS
+
+        # A misspelled task is a usage error; errors inside a training keep their traceback.
+        if args.task not in TASKS:
+            parser.exit(2, f"error: unknown task {args.task!r}; choose one of {', '.join(sorted(TASKS))}.\n")
         return args.handler(args)
     try:
         return args.handler(args)
