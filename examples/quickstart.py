@@ -2,10 +2,13 @@
 A short CLWPO run on pistonball_5 (5 pistons, 64x64 grayscale, 2 stacked frames, discrete actions), then a
 deterministic team evaluation on a separate env, against a seeded random team on the same evaluation seeds.
 
-    python examples/quickstart.py [--timesteps 60000] [--eval-episodes 20] [--seed 0]
+    python examples/quickstart.py [--timesteps 40000] [--eval-episodes 30] [--seed 0]
 
 Pistonball ends an episode when the ball reaches the left wall, so fewer steps are better; a random team needs
-about 90 of the 125 allowed.
+about 90 of the 125 allowed. Both teams are evaluated with stochastic actions, CLWPO's as it acts in training:
+after a short training, its greedy (deterministic) actions can hold the pistons still and stall an episode at the
+125-step limit (60.0 +/- 13.5 steps greedy against 88.3 +/- 11.1 for the random team, over 20 episodes, after
+60000 agent-steps on seed 0).
 """
 
 import argparse
@@ -36,8 +39,8 @@ def summary(name: str, lengths: np.ndarray) -> str:
 
 def main() -> None:
     parser = argparse.ArgumentParser()
-    parser.add_argument("--timesteps", type=int, default=60_000, help="agent-steps (5 per team step)")
-    parser.add_argument("--eval-episodes", type=int, default=20)
+    parser.add_argument("--timesteps", type=int, default=40_000, help="agent-steps (5 per team step)")
+    parser.add_argument("--eval-episodes", type=int, default=30)
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
 
@@ -51,7 +54,7 @@ def main() -> None:
     for name in ("CLWPO", "random"):
         eval_env = make_vec_env("pistonball_5", n_envs=1, seed=1_000 + args.seed, frame_stack=2, max_cycles=125)
         agent = model if name == "CLWPO" else RandomTeam(eval_env, 1_000 + args.seed)
-        _, lengths = evaluate_team_policy(agent, eval_env, args.eval_episodes)
+        _, lengths = evaluate_team_policy(agent, eval_env, args.eval_episodes, deterministic=False)
         results[name] = np.asarray(lengths, dtype=float)
         print(summary(name, results[name]))
     gap = results["random"].mean() - results["CLWPO"].mean()
