@@ -108,7 +108,7 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
     :param ent_coef: ``"auto"`` (learned from 1), ``"auto_<init>"`` or a fixed float: per-agent temperatures
         (Eq. 5). The default starts them at 0.1: CLWPO updates once per ``train_freq`` env steps and Adam moves
         ``log alpha`` by about the learning rate per update, so from 1 the policies would stay near uniform
-        for most of a 300-episode run (``benchmarks/results/clwpo_tuning``)
+        for most of a 300-episode run (``benchmarks/results/archive/clwpo_tuning``)
     :param target_entropy: ``"auto"`` or a float
     :param action_noise: Optional extra exploration noise (continuous actions)
     :param replay_buffer_class: Replay buffer class (default ``MultiAgentSequenceReplayBuffer``)

@@ -111,7 +111,7 @@ def info_nce(
     :param center: Subtract each input's batch mean before normalising. Pixel frames of one task share
         most of their pixels, so uncentred embeddings of different observations have cosine similarities
         of about 0.99 and every row's logits are nearly equal: the loss then sits at ``ln N`` with too
-        little gradient to leave it (measured on pistonball_5, ``benchmarks/results/infonce_probe.txt``)
+        little gradient to leave it (measured on pistonball_5, ``benchmarks/results/archive/probes_0.1.0a0/infonce_probe.txt``)
     :return: ``(loss, accuracy)``: the mean cross-entropy (differentiable) and the fraction of rows whose
         largest score is the diagonal (detached, a diagnostic of how well the latents identify observations)
     """
