@@ -51,7 +51,7 @@ def as_overrides(hyperparams: dict) -> list[str]:
 # --- hyperparameters ----------------------------------------------------------------------------------
 
 
-def test_defaults_match_examples_train_and_overrides_route_by_section() -> None:
+def test_defaults_and_overrides_route_by_section() -> None:
     clwpo = resolve_hyperparams("clwpo", "pistonball_5")
     assert clwpo["env"] == {"n_envs": 4, "frame_stack": 2, "image_size": 64, "max_cycles": 125}
     assert (clwpo["buffer_size"], clwpo["learning_starts"], clwpo["batch_size"]) == (50_000, 5_000, 16)

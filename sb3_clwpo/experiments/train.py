@@ -43,7 +43,7 @@ from sb3_clwpo.experiments.registry import AlgoSpec, get_spec
 
 # ``learn`` needs a timestep budget; the episode callback ends training long before this one.
 UNREACHABLE_TIMESTEPS = 10**12
-# The evaluation env is seeded apart from the training copies (as in examples/train.py).
+# The evaluation env is seeded apart from the training copies.
 EVAL_SEED_OFFSET = 10_000
 
 

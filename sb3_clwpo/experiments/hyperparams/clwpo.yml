@@ -2,7 +2,7 @@
 # `env` goes to sb3_clwpo.make_vec_env (copies, frame stack, image size, PettingZoo kwargs),
 # `eval` to TeamEvalCallback, every other key to CLWPO(...). Unlisted keys keep CLWPO's defaults
 # (seq_len 16, adaptive rollouts, contrastive representation, model_free_weight 1).
-# The pistonball_5 settings are those of examples/train.py.
+# The `cpu` protocol runs with these settings (benchmarks/results/cpu).
 default:
   policy: CnnPolicy
   batch_size: 16  # sequences of seq_len steps

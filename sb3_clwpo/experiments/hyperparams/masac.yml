@@ -1,7 +1,7 @@
 # MASAC hyperparameters: a `default` entry and one entry per task, merged over the default.
 # `env` goes to sb3_clwpo.make_vec_env (copies, frame stack, image size, PettingZoo kwargs),
 # `eval` to TeamEvalCallback, every other key to MASAC(...). Unlisted keys keep MASAC's defaults.
-# The pistonball_5 settings are those of examples/train.py.
+# The `cpu` protocol runs with these settings (benchmarks/results/cpu).
 default:
   policy: CnnPolicy
   batch_size: 128
