@@ -1,7 +1,8 @@
 """
-Teammate models (paper Eq. 8-9): agent ``i``'s models ``pi_hat_{i->j}(a^j | s^j)`` of every teammate ``j != i``.
+Teammate models (paper Eq. 8-9): agent ``i``'s models ``pi_hat_{i->j}(a^j | f^j)`` of every teammate ``j != i``.
 
-They are trained on detached local latents and the actions in the buffer: cross-entropy for discrete
+They read what teammate ``j``'s actor reads, its features ``f^j = [h^j, s^j, e^j]`` (the paper: its local latent
+``s^j``), and are trained on detached features and the actions in the buffer: cross-entropy for discrete
 actions (Eq. 8), smooth-L1 on the tanh-squashed mean for continuous ones (Eq. 9). Their prediction
 errors ``eps_ij`` against the teammates' *current* policies (total variation, or Huber for continuous
 actions) set the adaptive rollout length of Eq. 10.
@@ -20,20 +21,19 @@ if TYPE_CHECKING:
 
 
 def teammate_loss(
-    policy: "CLWPOPolicy", local: th.Tensor, actions: th.Tensor, valid: th.Tensor
+    policy: "CLWPOPolicy", features: th.Tensor, actions: th.Tensor, valid: th.Tensor
 ) -> tuple[th.Tensor, th.Tensor]:
     """
     Eq. 8 / Eq. 9 averaged over valid rows and the ``n (n - 1)`` (agent, teammate) pairs.
 
     :param policy: The CLWPO policy
-    :param local: ``(N, n, Z)`` local latents ``s^j_t`` (detached here)
+    :param features: ``(N, n, F)`` every agent's features ``f^j_t`` (detached here)
     :param actions: ``(N, n)`` or ``(N, n, d)`` the actions ``a^j_t`` taken there
-    :param valid: ``(N,)`` 1 where ``actions`` belong to ``local``'s step (not across a reset)
+    :param valid: ``(N,)`` 1 where ``actions`` belong to ``features``' step (not across a reset)
     :return: ``(loss, the models' outputs (N, n_i, n_j, k), detached)``
     """
     n = policy.n_agents
-    latents = local.detach().unsqueeze(-3).expand(-1, n, -1, -1)
-    params = policy.teammate_params(latents)
+    params = policy.teammate_params(features.detach().unsqueeze(-3).expand(-1, n, -1, -1))
     if isinstance(policy.head, CategoricalHead):
         log_probs = F.log_softmax(params, dim=-1)
         targets = actions.long().unsqueeze(1).expand(-1, n, -1).unsqueeze(-1)
@@ -41,15 +41,15 @@ def teammate_loss(
     else:
         predicted = th.tanh(params[..., : policy.head.action_dim])
         per_pair = F.smooth_l1_loss(predicted, actions.float().unsqueeze(1).expand_as(predicted), reduction="none").sum(-1)
-    pair_mask = (1.0 - th.eye(n, device=local.device)) * valid.view(-1, 1, 1)
+    pair_mask = (1.0 - th.eye(n, device=features.device)) * valid.view(-1, 1, 1)
     return (per_pair * pair_mask).sum() / pair_mask.sum().clamp(min=1.0), params.detach()
 
 
-def teammate_errors(policy: "CLWPOPolicy", local: th.Tensor, model_params: th.Tensor) -> th.Tensor:
-    """``eps_ij``: how far agent i's model of j is from j's current policy on these latents, ``(n, n)``."""
+def teammate_errors(policy: "CLWPOPolicy", features: th.Tensor, model_params: th.Tensor) -> th.Tensor:
+    """``eps_ij``: how far agent i's model of j is from j's current policy on these features, ``(n, n)``."""
     with th.no_grad():
         with policy.autocast():
-            policy_params = policy.actor(local.detach()).float()
+            policy_params = policy.actor(features.detach()).float()
         if isinstance(policy.head, CategoricalHead):
             return discrete_teammate_error(F.softmax(policy_params, -1), F.softmax(model_params, -1))
         dim = policy.head.action_dim
