@@ -17,6 +17,7 @@ from pettingzoo.utils.env import ParallelEnv
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 from sb3_clwpo.common.envs import MultiAgentLayout, MultiAgentVecEnv, check_multi_agent_env, make_vec_env
+from tests.conftest import tiny_env
 
 STAY = 1  # discrete pistonball: 0 = down, 1 = stay, 2 = up (pettingzoo docs; the env applies ``action - 1``)
 POSSIBLE_AGENTS = {
@@ -559,3 +560,24 @@ def test_pixel_observations_follow_the_game(task: str) -> None:
     # The bug this guards against: PettingZoo's default render_mode=None freezes the observations.
     frozen = _pixels_changed_per_step(make_vec_env(task, n_envs=1, seed=0, image_size=36, render_mode=None))
     assert frozen[1:] == [0] * (len(frozen) - 1)
+
+
+def test_vec_env_contract_reaches_the_per_copy_envs() -> None:
+    # SB3's indices semantics (None: all, an int, a list) over flat indices copy * n_agents + agent; the agents of
+    # one copy share its PettingZoo env, so set_attr and env_method act once per copy.
+    from pettingzoo.utils.wrappers import OrderEnforcingWrapper
+
+    env = tiny_env(n_envs=2)  # 2 copies x 5 pistons
+    assert env.get_attr("max_cycles") == [15] * 10 and env.get_attr("max_cycles", 3) == [15]
+    env.set_attr("max_cycles", 7, indices=[5])  # copy 1 only
+    assert env.get_attr("max_cycles") == [15] * 5 + [7] * 5
+    assert [e.par_env.unwrapped.max_cycles for e in env.venv.vec_envs] == [15, 7]
+    calls: list[int] = []
+    for copy, vec in enumerate(env.venv.vec_envs):
+        vec.par_env.unwrapped.count_call = lambda copy=copy: calls.append(copy) or copy
+    assert env.env_method("count_call", indices=[0, 1, 9]) == [0, 0, 1]
+    assert calls == [0, 1]  # once per copy, not once per agent
+    assert env.env_is_wrapped(OrderEnforcingWrapper, [0, 9]) == [True, True]
+    assert env.env_is_wrapped(gymnasium.Wrapper) == [False] * 10
+    with pytest.raises(AttributeError, match="no_such_attribute"):
+        env.get_attr("no_such_attribute")

@@ -291,21 +291,74 @@ class MultiAgentVecEnv(VecEnv):
     def render(self, mode: str | None = None) -> np.ndarray | None:
         return self.venv.render()
 
+    # --- SB3's VecEnv contract on the per-copy envs ------------------------------------------------------
+    # Flat index i belongs to copy i // n_agents; the agents of one copy share one PettingZoo ParallelEnv, so
+    # these reach that env (once per distinct copy for set_attr and env_method, one result per index).
+    def _copy_envs(self, indices: VecEnvIndices) -> tuple[list[int], dict[int, Any]]:
+        """The copy of each requested flat index, and each of those copies' PettingZoo ``ParallelEnv``."""
+        vec_envs = getattr(self.venv, "vec_envs", None)
+        if vec_envs is None:
+            raise NotImplementedError(
+                "get_attr, set_attr, env_method and env_is_wrapped reach the per-copy envs only when they run in this "
+                "process: build the env with make_vec_env(..., num_cpus=0)."
+            )
+        copies = [int(index) // self.n_agents for index in self._get_indices(indices)]
+        return copies, {copy: vec_envs[copy].par_env for copy in dict.fromkeys(copies)}
+
     def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
-        value = getattr(self, attr_name)
-        return [value for _ in self._get_indices(indices)]
+        """
+        ``attr_name`` of the PettingZoo env behind each flat index (SB3's ``indices``: None, an int or a list),
+        from the outermost object of its wrapper chain that has it (as gymnasium's ``get_wrapper_attr``).
+        """
+        if attr_name == "render_mode" and getattr(self.venv, "vec_envs", None) is None:
+            # SB3's VecEnv.__init__ asks for it; worker-process copies share the render mode the wrapper read.
+            return [self.render_mode for _ in self._get_indices(indices)]
+        copies, envs = self._copy_envs(indices)
+        return [getattr(_holder(envs[copy], attr_name), attr_name) for copy in copies]
 
     def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
-        setattr(self, attr_name, value)
+        """Set ``attr_name`` on each reached copy's env (where its wrapper chain holds it, else the outermost), once a copy."""
+        _, envs = self._copy_envs(indices)
+        for env in envs.values():
+            setattr(_holder(env, attr_name, default=env), attr_name, value)
 
     def env_method(
         self, method_name: str, *method_args: Any, indices: VecEnvIndices = None, **method_kwargs: Any
     ) -> list[Any]:
-        result = getattr(self, method_name)(*method_args, **method_kwargs)
-        return [result for _ in self._get_indices(indices)]
+        """Call ``method_name`` once on each reached copy's env; each flat index gets its copy's result."""
+        copies, envs = self._copy_envs(indices)
+        results = {
+            copy: getattr(_holder(env, method_name), method_name)(*method_args, **method_kwargs) for copy, env in envs.items()
+        }
+        return [results[copy] for copy in copies]
 
     def env_is_wrapped(self, wrapper_class: type[gym.Wrapper], indices: VecEnvIndices = None) -> list[bool]:
-        return [False for _ in self._get_indices(indices)]
+        """Whether the PettingZoo env behind each flat index has ``wrapper_class`` anywhere in its wrapper chain."""
+        copies, envs = self._copy_envs(indices)
+        wrapped = {copy: any(isinstance(layer, wrapper_class) for layer in _wrapper_chain(env)) for copy, env in envs.items()}
+        return [wrapped[copy] for copy in copies]
+
+
+def _wrapper_chain(env: Any) -> list[Any]:
+    """A PettingZoo/SuperSuit env and every env it wraps (through ``.env`` or ``.aec_env``), outermost first."""
+    chain: list[Any] = []
+    while env is not None and all(env is not layer for layer in chain):
+        chain.append(env)
+        env = getattr(env, "env", None) or getattr(env, "aec_env", None)
+    return chain
+
+
+_MISSING = object()
+
+
+def _holder(env: Any, name: str, default: Any = _MISSING) -> Any:
+    """The outermost object of ``env``'s wrapper chain that holds ``name`` itself (not by forwarding it inwards)."""
+    for layer in _wrapper_chain(env):
+        if name in vars(layer) or hasattr(type(layer), name):
+            return layer
+    if default is not _MISSING:
+        return default
+    raise AttributeError(f"Neither {type(env).__name__} nor the envs it wraps have an attribute {name!r}.")
 
 
 def make_vec_env(
