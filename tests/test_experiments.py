@@ -127,6 +127,12 @@ def test_train_writes_the_run_folder(tmp_path: Path, algo: str) -> None:
     assert evaluations["results"].shape[1] == 1
     assert yaml.safe_load((path / "done").read_text())["episodes"] == 3
 
+    # Two copies that finish on the same step (both hit max_cycles) still log exactly the episodes asked for.
+    overrides = [*as_overrides(TINY[algo]), "n_envs:2"]
+    two = train(algo, "pistonball_5", seed=2, episodes=3, hyperparams=overrides, log_folder=tmp_path)
+    assert list(pd.read_csv(two / "episodes.csv")["episode"]) == [1, 2, 3]
+    assert yaml.safe_load((two / "done").read_text())["episodes"] == 3
+
     # Finished: a second call leaves it as it is.
     mtime = (path / "done").stat().st_mtime_ns
     train(algo, "pistonball_5", seed=1, episodes=3, hyperparams=as_overrides(TINY[algo]), log_folder=tmp_path)

@@ -35,12 +35,16 @@ class TeamEpisodeLogger(BaseCallback):
     keeps its log.
 
     :param path: CSV file to write (its folder is created)
+    :param max_episodes: Log at most this many episodes (None: all). Copies that finish on the same step as the
+        last wanted episode add episodes beyond it; with ``StopTrainingOnTeamEpisodes(n)`` this keeps the log at n
     :param verbose: Verbosity
     """
 
-    def __init__(self, path: str, verbose: int = 0) -> None:
+    def __init__(self, path: str, max_episodes: int | None = None, verbose: int = 0) -> None:
         super().__init__(verbose)
-        self.path = path
+        if max_episodes is not None and max_episodes < 1:
+            raise ValueError(f"max_episodes must be None or >= 1, got {max_episodes}.")
+        self.path, self.max_episodes = path, max_episodes
         self.n_episodes = 0
         self._file: Any = None
         self._writer: Any = None
@@ -58,6 +62,8 @@ class TeamEpisodeLogger(BaseCallback):
 
     def _on_step(self) -> bool:
         for episode in finished_team_episodes(self.locals["infos"]):
+            if self.max_episodes is not None and self.n_episodes >= self.max_episodes:
+                break
             self.n_episodes += 1
             wall = time.time() - self._t_start
             self._writer.writerow(

@@ -166,13 +166,15 @@ class SharedPolicyEpisodeLogger(BaseCallback):
         self._lengths += 1
         dones = np.asarray(self.locals["dones"], dtype=bool).reshape(n_copies, self.n_agents)
         for copy in np.flatnonzero(dones.all(axis=1)):
-            self.n_episodes += 1
-            wall = time.time() - self._t_start
-            team_return = float(self._returns[copy].mean())
-            self._writer.writerow(
-                [self.n_episodes, int(self._lengths[copy]), f"{team_return:.6g}", self.num_timesteps, f"{wall:.2f}"]
-            )
-            self._file.flush()
+            # Copies that finish with the last wanted episode are not logged past max_episodes.
+            if self.max_episodes is None or self.n_episodes < self.max_episodes:
+                self.n_episodes += 1
+                wall = time.time() - self._t_start
+                team_return = float(self._returns[copy].mean())
+                self._writer.writerow(
+                    [self.n_episodes, int(self._lengths[copy]), f"{team_return:.6g}", self.num_timesteps, f"{wall:.2f}"]
+                )
+                self._file.flush()
             self._returns[copy] = 0.0
             self._lengths[copy] = 0
         return self.max_episodes is None or self.n_episodes < self.max_episodes

@@ -192,7 +192,7 @@ def train(
             callbacks = [counter]
         else:
             env = make_vec_env(task, seed=seed, **env_kwargs)
-            counter = TeamEpisodeLogger(csv_path)
+            counter = TeamEpisodeLogger(csv_path, max_episodes=episodes)
             callbacks = [counter, StopTrainingOnTeamEpisodes(episodes)]
         model = spec.make_model(env, algo_kwargs, seed=seed, verbose=verbose)
         config["effective_settings"] = effective_settings(model)
