@@ -27,7 +27,7 @@ from stable_baselines3.common.utils import set_random_seed
 from stable_baselines3.common.vec_env import VecMonitor
 
 from sb3_clwpo import CLWPO, MASAC, make_vec_env
-from sb3_clwpo.common.envs import TASKS
+from sb3_clwpo.common.tasks import TASKS
 
 TASK = "pistonball_5"
 

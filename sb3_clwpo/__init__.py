@@ -1,8 +1,9 @@
 import os
 
 from sb3_clwpo.clwpo import CLWPO
-from sb3_clwpo.common.envs import MultiAgentVecEnv, make_vec_env
+from sb3_clwpo.common.env_util import make_vec_env
 from sb3_clwpo.common.evaluation import TeamEvalCallback, evaluate_team_policy
+from sb3_clwpo.common.vec_env import MultiAgentVecEnv
 from sb3_clwpo.masac import MASAC
 
 # Read version from file

@@ -9,7 +9,7 @@ from gymnasium import spaces
 from pettingzoo.utils.env import ParallelEnv
 
 from sb3_clwpo import make_vec_env
-from sb3_clwpo.common.envs import MultiAgentVecEnv
+from sb3_clwpo.common.vec_env import MultiAgentVecEnv
 
 TINY_POLICY = {"features_dim": 16, "net_arch": [32]}
 TINY_MASAC: dict[str, Any] = {

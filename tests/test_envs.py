@@ -1,4 +1,6 @@
-"""Tests for ``sb3_clwpo.common.envs``: the task registry, ``make_vec_env`` and the SuperSuit fixes of ``MultiAgentVecEnv``.
+"""Tests for the env modules (``common/tasks.py``, ``env_checker.py``, ``vec_env.py``, ``env_util.py``).
+
+The task registry, ``make_vec_env`` and the SuperSuit fixes of ``MultiAgentVecEnv``.
 
 Small images and short episodes keep the whole file fast; every random choice is seeded.
 """
@@ -16,7 +18,9 @@ from pettingzoo.butterfly import pistonball_v6
 from pettingzoo.utils.env import ParallelEnv
 from stable_baselines3.common.vec_env import DummyVecEnv
 
-from sb3_clwpo.common.envs import MultiAgentLayout, MultiAgentVecEnv, check_multi_agent_env, make_vec_env
+from sb3_clwpo.common.env_checker import check_multi_agent_env
+from sb3_clwpo.common.env_util import make_vec_env
+from sb3_clwpo.common.vec_env import MultiAgentLayout, MultiAgentVecEnv
 from tests.conftest import tiny_env
 
 STAY = 1  # discrete pistonball: 0 = down, 1 = stay, 2 = up (pettingzoo docs; the env applies ``action - 1``)

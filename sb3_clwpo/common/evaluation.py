@@ -12,7 +12,8 @@ from typing import Any
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback, EvalCallback
 
-from sb3_clwpo.common.envs import MultiAgentVecEnv, check_multi_agent_env
+from sb3_clwpo.common.env_checker import check_multi_agent_env
+from sb3_clwpo.common.vec_env import MultiAgentVecEnv
 
 
 def evaluate_team_policy(

@@ -32,9 +32,10 @@ from stable_baselines3.common.vec_env import VecEnv
 from torch import nn
 
 from sb3_clwpo.common.buffers import MultiAgentSequenceReplayBuffer
-from sb3_clwpo.common.envs import MultiAgentLayout, MultiAgentVecEnv, check_multi_agent_env
+from sb3_clwpo.common.env_checker import check_multi_agent_env
 from sb3_clwpo.common.precision import resolve_mixed_precision
 from sb3_clwpo.common.type_aliases import MultiAgentSequenceSamples
+from sb3_clwpo.common.vec_env import MultiAgentLayout, MultiAgentVecEnv
 
 SelfMultiAgentOffPolicyAlgorithm = TypeVar("SelfMultiAgentOffPolicyAlgorithm", bound="MultiAgentOffPolicyAlgorithm")
 

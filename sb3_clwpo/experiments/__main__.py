@@ -165,7 +165,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = make_parser()
     args = parser.parse_args(argv)
     if args.command == "train":
-        from sb3_clwpo.common.envs import TASKS
+        from sb3_clwpo.common.tasks import TASKS
 
         # A misspelled task is a usage error; errors inside a training keep their traceback.
         if args.task not in TASKS:

@@ -27,7 +27,7 @@ from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper, VecMonitor
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvObs, VecEnvStepReturn
 
 from sb3_clwpo.common.callbacks import EPISODE_LOG_FIELDS
-from sb3_clwpo.common.envs import TASKS
+from sb3_clwpo.common.tasks import TASKS
 
 
 class SeededSuperSuitVecEnv(VecEnvWrapper):
@@ -79,7 +79,7 @@ def make_parameter_sharing_env(
     """
     ``n_envs`` copies of an image task on SuperSuit's parameter-sharing pipeline (see the module docstring).
 
-    :param task: A task name of ``sb3_clwpo.common.envs.TASKS`` with image observations
+    :param task: A task name of ``sb3_clwpo.common.tasks.TASKS`` with image observations
     :param n_envs: Number of copies of the multi-agent env
     :param seed: Seed of the first reset (copy ``c`` gets ``seed + c``)
     :param image_size: Side of the square frames

@@ -37,7 +37,8 @@ import yaml
 from gymnasium import spaces
 from stable_baselines3.common.base_class import BaseAlgorithm
 
-from sb3_clwpo.common.envs import MultiAgentVecEnv, make_vec_env
+from sb3_clwpo.common.env_util import make_vec_env
+from sb3_clwpo.common.vec_env import MultiAgentVecEnv
 from sb3_clwpo.experiments import runs
 from sb3_clwpo.experiments.config import split_hyperparams
 from sb3_clwpo.experiments.probe_state import StateReader, ridge_r2, state_reader

@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from sb3_clwpo.common.envs import MultiAgentVecEnv
+from sb3_clwpo.common.vec_env import MultiAgentVecEnv
 
 # Wrappers between SuperSuit's per-copy env and the game: preprocessing, order enforcing, AEC <-> parallel.
 _MAX_WRAPPERS = 32

@@ -32,7 +32,7 @@ from typing import Any, Protocol
 
 import yaml
 
-from sb3_clwpo.common.envs import TASKS
+from sb3_clwpo.common.tasks import TASKS
 from sb3_clwpo.experiments import runs
 from sb3_clwpo.experiments.config import deep_merge
 from sb3_clwpo.experiments.registry import ALGOS

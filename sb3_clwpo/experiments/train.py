@@ -33,8 +33,9 @@ from stable_baselines3.common.vec_env import VecEnv
 
 import sb3_clwpo
 from sb3_clwpo.common.callbacks import StopTrainingOnTeamEpisodes, TeamEpisodeLogger
-from sb3_clwpo.common.envs import TASKS, make_vec_env
+from sb3_clwpo.common.env_util import make_vec_env
 from sb3_clwpo.common.evaluation import TeamEvalCallback, evaluate_team_policy
+from sb3_clwpo.common.tasks import TASKS
 from sb3_clwpo.experiments import runs
 from sb3_clwpo.experiments.config import parse_overrides, resolve_hyperparams, split_hyperparams
 from sb3_clwpo.experiments.parameter_sharing import SharedPolicyEpisodeLogger, make_parameter_sharing_env
@@ -132,7 +133,7 @@ def train(
     Train ``algo`` on ``task`` for ``episodes`` team episodes and write its run folder (see the module docstring).
 
     :param algo: A registry name (``sb3_clwpo.experiments.registry.ALGOS``)
-    :param task: A task name of ``sb3_clwpo.common.envs.TASKS``
+    :param task: A task name of ``sb3_clwpo.common.tasks.TASKS``
     :param seed: Seed of the model and the training env (the evaluation env gets ``seed + 10000``)
     :param episodes: Team episodes to train for
     :param hyperparams: Overrides of the hyperparameter file: a mapping, or ``key:value`` strings

@@ -1,5 +1,5 @@
 """
-Task registry, ``make_vec_env`` and ``MultiAgentVecEnv``: PettingZoo parallel envs as an SB3 ``VecEnv``.
+``MultiAgentVecEnv``: PettingZoo parallel envs (through SuperSuit) as one SB3 ``VecEnv``.
 
 Pipeline: PettingZoo ``ParallelEnv`` -> SuperSuit ``color_reduction_v0`` / ``resize_v1`` /
 ``frame_stack_v1`` / ``dtype_v0`` -> ``pettingzoo_env_to_vec_env_v1`` -> ``concat_vec_envs_v1`` ->
@@ -20,26 +20,16 @@ before we could see it. On top of SuperSuit it fixes what silently corrupts an o
 """
 
 import time
-import warnings
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from typing import Any, NamedTuple
 
 import gymnasium as gym
 import numpy as np
-import supersuit as ss
 from gymnasium import spaces
-from pettingzoo.utils.env import AECEnv, ParallelEnv
 from stable_baselines3.common.vec_env import VecEnv
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvObs, VecEnvStepReturn
 from supersuit.vector import ConcatVecEnv, ProcConcatVec
 from supersuit.vector.multiproc_vec import decompress_info
-
-ParallelEnvFactory = Callable[..., ParallelEnv]
-
-# PettingZoo 1.27's butterfly envs only redraw their screen, which is what their observations are cut
-# from, when a render mode is set: with the default render_mode=None every observation after reset is
-# the same frame. "rgb_array" redraws off-screen (no window) so observations follow the game.
-PIXEL_RENDER_MODE = "rgb_array"
 
 
 class MultiAgentLayout(NamedTuple):
@@ -51,121 +41,6 @@ class MultiAgentLayout(NamedTuple):
     agent_ids: tuple[str, ...]
     observation_space: spaces.Space
     action_space: spaces.Space
-
-
-def _pistonball(n_pistons: int) -> ParallelEnvFactory:
-    def factory(continuous: bool = False, **kwargs: Any) -> ParallelEnv:
-        from pettingzoo.butterfly import pistonball_v6
-
-        # The paper's setting: discrete actions by default and 125 cycles.
-        kwargs.setdefault("max_cycles", 125)
-        kwargs.setdefault("render_mode", PIXEL_RENDER_MODE)
-        return pistonball_v6.parallel_env(n_pistons=n_pistons, continuous=continuous, **kwargs)
-
-    return factory
-
-
-def _cooperative_pong(continuous: bool = False, **kwargs: Any) -> ParallelEnv:
-    from pettingzoo.butterfly import cooperative_pong_v6
-
-    _no_continuous("cooperative_pong", continuous)
-    kwargs.setdefault("render_mode", PIXEL_RENDER_MODE)
-    return cooperative_pong_v6.parallel_env(**kwargs)
-
-
-def _pursuit(continuous: bool = False, **kwargs: Any) -> ParallelEnv:
-    _no_continuous("pursuit", continuous)
-    # The paper's setting: 6 pursuers, 20 evaders, an evader is caught by 3 pursuers.
-    for key, value in {"n_pursuers": 6, "n_evaders": 20, "n_catch": 3}.items():
-        kwargs.setdefault(key, value)
-    try:
-        # PettingZoo 1.28 renamed pursuit_v5 to pursuit_v6 (which only adds `center_box_size`, default: v5's obstacle)
-        # and made importing pursuit_v5 raise DeprecatedEnv.
-        from pettingzoo.sisl import pursuit_v6 as pursuit
-    except ImportError:
-        from pettingzoo.sisl import pursuit_v5 as pursuit  # type: ignore[no-redef]
-    return pursuit.parallel_env(**kwargs)
-
-
-def _no_continuous(task: str, continuous: bool) -> None:
-    if continuous:
-        raise ValueError(f"Task {task!r} has only discrete actions; continuous=True is supported for pistonball tasks.")
-
-
-TASKS: dict[str, ParallelEnvFactory] = {
-    "cooperative_pong": _cooperative_pong,
-    "pistonball_5": _pistonball(5),
-    "pistonball_6": _pistonball(6),
-    "pistonball": _pistonball(20),
-    "pursuit": _pursuit,
-}
-
-
-def _is_image(space: spaces.Space) -> bool:
-    """RGB/gray pixel frames (not small grids such as pursuit's 7x7x3 view)."""
-    return (
-        isinstance(space, spaces.Box) and space.dtype == np.uint8 and len(space.shape) in (2, 3) and min(space.shape[:2]) >= 32
-    )
-
-
-def _check_parallel_env(env: Any, source: str) -> ParallelEnv:
-    if isinstance(env, AECEnv):
-        raise TypeError(
-            f"{source} returned an AEC env ({type(env).__name__}); a PettingZoo ParallelEnv is needed. "
-            "Use the module's `parallel_env()` constructor or wrap it with "
-            "`pettingzoo.utils.conversions.aec_to_parallel`."
-        )
-    if isinstance(env, gym.Env | VecEnv):
-        raise TypeError(
-            f"{source} returned a single-agent {type(env).__name__}; sb3_clwpo needs a multi-agent PettingZoo "
-            "ParallelEnv. For single-agent tasks use stable_baselines3 directly."
-        )
-    if not (hasattr(env, "possible_agents") and hasattr(env, "observation_space") and hasattr(env, "step")):
-        raise TypeError(
-            f"{source} returned {type(env).__name__}, which is not a PettingZoo ParallelEnv "
-            "(it needs `possible_agents`, `observation_space(agent)`, `action_space(agent)`, `reset`, `step`)."
-        )
-    agents = list(env.possible_agents)
-    if len(agents) < 2:
-        raise ValueError(f"{source} has {len(agents)} agent(s); multi-agent algorithms need at least 2.")
-    for kind in ("observation_space", "action_space"):
-        first = getattr(env, kind)(agents[0])
-        for agent in agents[1:]:
-            if getattr(env, kind)(agent) != first:
-                pad = "pad_observations_v0" if kind == "observation_space" else "pad_action_space_v0"
-                raise ValueError(
-                    f"Heterogeneous agents: {kind}({agent!r}) = {getattr(env, kind)(agent)} differs from "
-                    f"{kind}({agents[0]!r}) = {first}. All agents must share spaces; pad them with "
-                    f"`supersuit.{pad}`."
-                )
-    action_space = env.action_space(agents[0])
-    if not isinstance(action_space, spaces.Discrete | spaces.Box):
-        raise TypeError(f"Unsupported action space {action_space}: sb3_clwpo supports Discrete and Box actions.")
-    return env
-
-
-def _max_cycles(env: ParallelEnv) -> int | None:
-    """The PettingZoo time limit: on the raw env (pistonball) or on its inner game object (pong, pursuit)."""
-    raw = env.unwrapped
-    for holder in (raw, getattr(raw, "env", None)):
-        value = getattr(holder, "max_cycles", None)
-        if isinstance(value, int):
-            return value
-    return None
-
-
-def _preprocess(env: ParallelEnv, image_size: int, grayscale: bool, frame_stack: int) -> ParallelEnv:
-    space = env.observation_space(env.possible_agents[0])
-    if _is_image(space):
-        if grayscale and len(space.shape) == 3 and space.shape[-1] == 3:
-            env = ss.color_reduction_v0(env, "full")
-        env = ss.resize_v1(env, image_size, image_size)
-        env = ss.dtype_v0(env, np.uint8)
-    elif isinstance(space, spaces.Box) and space.dtype != np.float32:
-        env = ss.dtype_v0(env, np.float32)
-    if frame_stack > 1:
-        env = ss.frame_stack_v1(env, frame_stack)
-    return env
 
 
 def _channel_first(space: spaces.Box) -> spaces.Box:
@@ -359,84 +234,3 @@ def _holder(env: Any, name: str, default: Any = _MISSING) -> Any:
     if default is not _MISSING:
         return default
     raise AttributeError(f"Neither {type(env).__name__} nor the envs it wraps have an attribute {name!r}.")
-
-
-def make_vec_env(
-    task: str | ParallelEnvFactory,
-    n_envs: int = 1,
-    seed: int | None = None,
-    image_size: int = 64,
-    grayscale: bool = True,
-    frame_stack: int = 1,
-    num_cpus: int = 0,
-    continuous: bool = False,
-    **env_kwargs: Any,
-) -> MultiAgentVecEnv:
-    """
-    Build ``n_envs`` copies of a multi-agent task as one SB3 ``VecEnv`` (see the module docstring).
-
-    :param task: A registry name (``cooperative_pong``, ``pistonball_5``, ``pistonball_6``, ``pistonball``,
-        ``pursuit``) or any callable returning a PettingZoo ``ParallelEnv``
-    :param n_envs: Number of copies of the multi-agent env (SB3 sees ``n_envs * n_agents`` envs)
-    :param seed: If given, the env is seeded with it (copy ``c`` gets ``seed + c``) at the next reset
-    :param image_size: Side of the square images that pixel observations are resized to
-    :param grayscale: Reduce RGB images to one channel
-    :param frame_stack: Number of stacked frames (1: none)
-    :param num_cpus: Worker processes for the copies (0 or 1: all in this process)
-    :param continuous: Continuous actions (pistonball tasks only); passed to user factories that accept it
-    :param env_kwargs: Extra keyword arguments for the PettingZoo env constructor
-    :return: The vectorised env
-    """
-    for name, value, low in (("n_envs", n_envs, 1), ("image_size", image_size, 1), ("frame_stack", frame_stack, 1),
-                             ("num_cpus", num_cpus, 0)):  # fmt: skip
-        if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < low:
-            kind = type(value).__name__
-            raise ValueError(f"{name} must be an int >= {low}, got {value!r} ({kind}); pass e.g. {name}={max(low, 1)}.")
-    if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0):
-        raise ValueError(f"seed must be None or an int >= 0 (numpy and gymnasium seeds are unsigned), got {seed!r}.")
-    if isinstance(task, str):
-        if task not in TASKS:
-            raise ValueError(f"Unknown task {task!r}. Known tasks: {sorted(TASKS)}; or pass a ParallelEnv factory.")
-        factory, name = TASKS[task], task
-        kwargs = {"continuous": continuous, **env_kwargs}
-    elif callable(task):
-        factory, name = task, getattr(task, "__name__", type(task).__name__)
-        kwargs = {"continuous": continuous, **env_kwargs} if continuous else dict(env_kwargs)
-    else:
-        raise TypeError(f"task must be a registry name or a callable returning a ParallelEnv, got {type(task).__name__}.")
-
-    env = _check_parallel_env(factory(**kwargs), f"Task {name!r}")
-    agent_ids = list(env.possible_agents)
-    max_cycles = _max_cycles(env)
-    env = _preprocess(env, image_size, grayscale, frame_stack)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", UserWarning)
-        markov = ss.pettingzoo_env_to_vec_env_v1(env)
-        venv = ss.concat_vec_envs_v1(markov, n_envs, num_cpus=num_cpus, base_class="gymnasium")
-    vec_env = MultiAgentVecEnv(venv, len(agent_ids), agent_ids, name, max_episode_steps=max_cycles)
-    if seed is not None:
-        vec_env.seed(seed)
-    return vec_env
-
-
-def check_multi_agent_env(env: Any) -> MultiAgentVecEnv:
-    """Return ``env`` if it is a ``MultiAgentVecEnv``; otherwise raise an error that says how to build one."""
-    if isinstance(env, MultiAgentVecEnv):
-        return env
-    if isinstance(env, str):
-        raise TypeError(f"Got the string {env!r}; build the env first: `env = sb3_clwpo.make_vec_env({env!r})`.")
-    if isinstance(env, ParallelEnv | AECEnv):
-        raise TypeError(
-            f"Got a raw PettingZoo {type(env).__name__}; wrap it with `sb3_clwpo.make_vec_env(lambda: env_fn.parallel_env())`."
-        )
-    if isinstance(env, gym.Env):
-        raise TypeError(
-            f"Got a single-agent gymnasium env ({type(env).__name__}); sb3_clwpo algorithms are multi-agent. "
-            "Use a PettingZoo ParallelEnv through `sb3_clwpo.make_vec_env`, or stable_baselines3 for single-agent tasks."
-        )
-    if isinstance(env, VecEnv):
-        raise TypeError(
-            f"Got a {type(env).__name__} without the multi-agent layout (n_agents, n_copies, agent_ids). "
-            "Build the env with `sb3_clwpo.make_vec_env(task)` instead of SuperSuit's or SB3's vec env constructors."
-        )
-    raise TypeError(f"Expected a MultiAgentVecEnv from `sb3_clwpo.make_vec_env`, got {type(env).__name__}.")
