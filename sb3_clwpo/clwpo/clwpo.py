@@ -62,7 +62,7 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
     6. value step (Eq. 12) and temperature step (Eq. 5);
     7. soft target updates (critics: ``tau``; values: ``value_tau``).
 
-    Departures from the paper (each measured; ``docs/departures.md``): the policies read ``[h^i, s^i, e^i]``
+    Departures from the paper (why, and what was measured: ``docs/departures.md``): the policies read ``[h^i, s^i, e^i]``
     instead of ``s^i`` (actors) and ``s_t`` (critics), and imagination carries ``h^i`` and predicts ``e^i``; the
     critics' TD error also trains the representation; the variance hinge keeps the global latent's scale;
     imagined returns are normalised by their 5th-95th percentile range (DreamerV3).
@@ -367,11 +367,9 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
         sample = policy.act(features_t)
         masac_terms, entropy = soft_actor_loss(head, policy.q_values, state, actions, sample, ent_coef)
         masac_actor_loss = (masac_terms * valid).sum() / valid.sum().clamp(min=1.0)
+        # imagine detaches the starts and casts them to fp32 itself.
         start = ImaginationStart(
-            posterior.policy_global.detach().float().flatten(0, 1),
-            posterior.hidden.detach().float().flatten(0, 1),
-            posterior.local_mean.detach().float().flatten(0, 1),
-            posterior.embed.detach().float().flatten(0, 1),
+            *(x.flatten(0, 1) for x in (posterior.policy_global, posterior.hidden, posterior.local_mean, posterior.embed))
         )
         n_starts = start.global_latent.shape[0]
         if self.imagination_batch_size is not None and self.imagination_batch_size < n_starts:

@@ -102,7 +102,7 @@ def imagine(
             mates = head.sample(policy.teammate_params(features[-1]))
             joint = own_mask * own.encoded.unsqueeze(2) + mate_mask * mates.encoded  # (N, self, n, A)
             with policy.autocast():
-                next_hidden = representation.imagine_hidden(hidden, local, joint).float()
+                next_hidden = representation.recur(hidden, local, joint).float()
                 state = policy.world.step(state, joint).float()
                 reward = policy.world.predict_reward(state)
                 cont = th.sigmoid(policy.world.continuation(state).float()).squeeze(-1)

@@ -85,7 +85,7 @@ def cvb_loss(
     if world.contrastive:
         # The anchor is the noise-free s_t (the VAE encoder's mean on the local means): the two sampling
         # steps' noise (std ~0.7 at the start) buries the small differences between frames of one task, and
-        # InfoNCE on samples stays at ln N (docs/experiments.md, "InfoNCE on samples").
+        # InfoNCE on samples stays at ln N (benchmarks/results/archive/probes_0.1.0a0/infonce_probe.txt).
         anchors = world.contrastive_anchors(posterior.policy_global)
         candidates = world.contrastive_candidates(posterior.embed)
         contrastive, accuracy = info_nce(anchors, candidates, temperature)
@@ -110,10 +110,10 @@ def cvb_loss(
     # Only the global latent: a hinge on the unbounded local means let them drift (the local-latent
     # reconstruction grew from 14 to 1700 in 700 updates on pistonball_5, docs/experiments.md).
     variance = variance_hinge(posterior.policy_global.flatten(0, 1))
-    total = contrastive + reward + continuation + kl_scale * kl + vae_kl_scale * vae_kl + vae_rec + variance_weight * variance
     # The embedding head learns e^i from [h^i, s^i] (imagination's features); its input is not detached, so the
     # local latents also learn to carry what their own agent's encoder output shows.
     predicted = representation.predict_embed(posterior.hidden, posterior.local_mean).float()
     embed = 0.5 * (predicted - posterior.embed.detach().float()).pow(2).sum(-1).mean()
-    total = total + embed
+    total = contrastive + reward + continuation + kl_scale * kl + vae_kl_scale * vae_kl + vae_rec
+    total = total + variance_weight * variance + embed
     return CVBLoss(total, contrastive, accuracy, reward, continuation, kl, vae_kl, vae_rec, variance, embed)

@@ -18,7 +18,7 @@ Eq. 7 is satisfied by the agents' latents together, so one agent's own latent ca
 needs (on cooperative pong a ridge read-out of the ball's height relative to paddle 0 had R^2 -0.04 from its
 ``[h, s]`` and 0.49 from its encoder output; docs/departures.md). Actors read their own agent's features
 (still decentralised); critics and values read all agents' features side by side. Imagination carries each
-agent's ``h^i`` forward with the same GRU (``imagine_hidden``) and predicts ``e^i`` from ``[h^i, s^i]`` with
+agent's ``h^i`` forward with the same GRU step (``recur``) and predicts ``e^i`` from ``[h^i, s^i]`` with
 the embedding head (``predict_embed``), trained on real data with the CVB.
 
 Latent world: transition ``p(s_t | s_{t-1}, a_{t-1})`` on the global latent, a reward head with one
@@ -174,13 +174,13 @@ class RepresentationModel(nn.Module):
         """The embedding head: ``e^i`` predicted from ``[h^i, s^i]``, ``(..., n, H), (..., n, Z) -> (..., n, E)``."""
         return th.tanh(self.embed_head(th.cat([hidden, local.to(hidden.dtype)], dim=-1)))
 
-    def imagine_hidden(self, hidden: th.Tensor, local: th.Tensor, action: th.Tensor) -> th.Tensor:
-        """The GRU (f2) one step on imagined ``s^i`` and ``a^i``: ``h^i_{t+1} = GRU(h^i_t, [s^i_t, a^i_t])``."""
+    def recur(self, hidden: th.Tensor, local: th.Tensor, action: th.Tensor) -> th.Tensor:
+        """One step of the GRU (f2), on real or imagined ``s^i`` and ``a^i``: ``h^i_{t+1} = GRU(h^i_t, [s^i_t, a^i_t])``."""
         return self.gru(th.cat([local, action.to(local.dtype)], dim=-1), hidden)
 
     def local_step(self, embed: th.Tensor, state: AgentState, sample: bool = True) -> tuple[th.Tensor, ...]:
         """One GRU + MLP step from ``e^i_t`` and the previous state; returns (h, mean, std, s)."""
-        hidden = self.gru(th.cat([state.latent, state.action], dim=-1), state.hidden)
+        hidden = self.recur(state.hidden, state.latent, state.action)
         mean, std = _gaussian(self.local_head(th.cat([hidden, embed.to(hidden.dtype)], dim=-1)))
         # Bounded like the encoder output: nothing in Eq. 7 penalises the local latents' scale (the KL terms act
         # on the global latent), and under the critics' and the embedding head's gradients it drifted until the
