@@ -322,6 +322,7 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
             self._step(policy.world_model_optimizer, cvb.total, "world_model/total")
         for field, value in cvb._asdict().items():
             logs[f"world_model/{field}"] = float(value.detach())
+        logs["world_model/local_std"] = float(posterior.local_std.detach().mean())
 
         # Transitions (t -> t + 1) inside each window, on detached features f^i = [h^i, s^i, e^i]. The local part is
         # the posterior mean: the samples' noise would otherwise dominate the policies' input.

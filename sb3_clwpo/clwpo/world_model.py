@@ -38,6 +38,7 @@ from sb3_clwpo.common.encoders import AgentEncoder, is_pixel_space, make_agent_e
 from sb3_clwpo.common.layers import AgentLinear, AgentMLP
 
 MIN_STD = 0.1
+MAX_LOCAL_STD = 1.0
 
 
 def symlog(x: th.Tensor) -> th.Tensor:
@@ -181,11 +182,15 @@ class RepresentationModel(nn.Module):
     def local_step(self, embed: th.Tensor, state: AgentState, sample: bool = True) -> tuple[th.Tensor, ...]:
         """One GRU + MLP step from ``e^i_t`` and the previous state; returns (h, mean, std, s)."""
         hidden = self.recur(state.hidden, state.latent, state.action)
-        mean, std = _gaussian(self.local_head(th.cat([hidden, embed.to(hidden.dtype)], dim=-1)))
+        mean, raw_std = self.local_head(th.cat([hidden, embed.to(hidden.dtype)], dim=-1)).float().chunk(2, dim=-1)
         # Bounded like the encoder output: nothing in Eq. 7 penalises the local latents' scale (the KL terms act
         # on the global latent), and under the critics' and the embedding head's gradients it drifted until the
         # VAE's reconstruction of it (vae_rec) grew from 10 to 350 and swamped the encoder's other signals.
         mean = th.tanh(mean)
+        # The std is bounded too (in [MIN_STD, MAX_LOCAL_STD], the scale of the tanh-bounded mean): no KL term
+        # reaches it, and when it grew unbounded on pistonball_5 the samples that the VAE, the reward head and the
+        # transition KL read turned to noise (vae_rec spiking from ~10 to 500-1100 while the runs degraded).
+        std = MIN_STD + (MAX_LOCAL_STD - MIN_STD) * th.sigmoid(raw_std)
         latent = mean + std * th.randn_like(std) if sample else mean
         return hidden, mean, std, latent
 
