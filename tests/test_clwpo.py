@@ -244,6 +244,7 @@ def test_critic_representation_weight_routes_the_td_error_into_the_representatio
     data = model.replay_buffer.sample(4, seq_len=5)
     grads = {w: _update_gradients(model, data, monkeypatch, w) for w in (0.0, 0.5, 1.0)}
     n_representation = len(list(model.policy.representation.parameters()))
+
     # The critics' input is `state + w * (attached - state)`: equal to `state` up to fp32 rounding, which the
     # critics and everything downstream of them amplify a little; tolerances fit that, not one CPU's rounding.
     def close(actual: th.Tensor, expected: th.Tensor) -> None:

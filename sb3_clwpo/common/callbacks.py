@@ -1,9 +1,10 @@
 """
 Team-episode callbacks: a per-episode CSV log and a stop after a number of team episodes.
 
-Both read the team-level ``info["episode"]`` that ``MultiAgentVecEnv`` puts in the info of each
-finished copy's first agent, so they count team episodes, not agent episodes (SB3's
-``StopTrainingOnMaxEpisodes`` counts every agent's ``done``).
+Both read the team-level ``info["team_episode"]`` that ``MultiAgentVecEnv`` puts in the info of each
+finished copy's first agent (also as ``info["episode"]``, unless an outer ``VecMonitor`` replaced it), so
+they count team episodes, not agent episodes (SB3's ``StopTrainingOnMaxEpisodes`` counts every agent's
+``done``).
 """
 
 import csv
@@ -20,7 +21,7 @@ EPISODE_LOG_FIELDS = ("episode", "steps", "team_return", "env_steps", "wall_seco
 def finished_team_episodes(infos: list[dict[str, Any]]) -> Iterator[dict[str, Any]]:
     """The team ``episode`` records in one step's infos (one per finished env copy)."""
     for info in infos:
-        episode = info.get("episode")
+        episode = info.get("team_episode")
         if episode is not None:
             yield episode
 

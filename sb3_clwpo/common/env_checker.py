@@ -9,9 +9,9 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 from pettingzoo.utils.env import AECEnv, ParallelEnv
-from stable_baselines3.common.vec_env import VecEnv
+from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper, VecNormalize
 
-from sb3_clwpo.common.vec_env import MultiAgentVecEnv
+from sb3_clwpo.common.vec_env import MultiAgentLayout, MultiAgentVecEnv
 
 
 def is_image_space(space: spaces.Space) -> bool:
@@ -58,9 +58,15 @@ def check_parallel_env(env: Any, source: str) -> ParallelEnv:
 
 
 def check_multi_agent_env(env: Any) -> MultiAgentVecEnv:
-    """Return ``env`` if it is a ``MultiAgentVecEnv``; otherwise raise an error that says how to build one."""
+    """
+    The ``MultiAgentVecEnv`` that ``env`` is or that SB3 ``VecEnvWrapper``s (``VecNormalize``, ``VecMonitor``,
+    ``VecFrameStack``...) wrap; otherwise an error that says how to build one.
+    """
     if isinstance(env, MultiAgentVecEnv):
         return env
+    if isinstance(env, VecEnvWrapper):
+        _check_wrapper(env)
+        return check_multi_agent_env(env.venv)
     if isinstance(env, str):
         raise TypeError(f"Got the string {env!r}; build the env first: `env = sb3_clwpo.make_vec_env({env!r})`.")
     if isinstance(env, ParallelEnv | AECEnv):
@@ -78,3 +84,23 @@ def check_multi_agent_env(env: Any) -> MultiAgentVecEnv:
             "Build the env with `sb3_clwpo.make_vec_env(task)` instead of SuperSuit's or SB3's vec env constructors."
         )
     raise TypeError(f"Expected a MultiAgentVecEnv from `sb3_clwpo.make_vec_env`, got {type(env).__name__}.")
+
+
+def _check_wrapper(env: VecEnvWrapper) -> None:
+    # VecNormalize reports float32 observations once it normalises them: read the dtype of the env it wraps.
+    if isinstance(env, VecNormalize) and env.norm_obs and env.venv.observation_space.dtype == np.uint8:
+        raise ValueError(
+            "VecNormalize(norm_obs=True) would turn the pixel observations into floats that the CNN encoders do not "
+            "expect (they scale the uint8 frames themselves): wrap the env with VecNormalize(env, norm_obs=False) to "
+            "normalise rewards only."
+        )
+
+
+def multi_agent_layout(env: VecEnv) -> MultiAgentLayout:
+    """
+    The layout of ``env`` (a ``MultiAgentVecEnv``, possibly inside SB3 ``VecEnvWrapper``s): the agents and copies of
+    the multi-agent env inside, with the spaces of the outermost env (what the algorithm sees, e.g. after
+    ``VecFrameStack``).
+    """
+    inner = check_multi_agent_env(env).layout()
+    return inner._replace(observation_space=env.observation_space, action_space=env.action_space)

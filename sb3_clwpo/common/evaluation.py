@@ -3,7 +3,7 @@ Team-level evaluation: ``evaluate_team_policy`` and ``TeamEvalCallback``.
 
 SB3's ``evaluate_policy`` / ``EvalCallback`` count one episode per flat env index, i.e. once per
 agent, and read per-agent rewards. Here an episode is one copy's team episode, as reported by
-``MultiAgentVecEnv`` in ``info["episode"]`` (``r``: mean over agents of their returns, ``l``: steps).
+``MultiAgentVecEnv`` in ``info["team_episode"]`` (``r``: mean over agents of their returns, ``l``: steps).
 """
 
 import os
@@ -11,14 +11,14 @@ from typing import Any
 
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback, EvalCallback
+from stable_baselines3.common.vec_env import VecEnv, sync_envs_normalization
 
 from sb3_clwpo.common.env_checker import check_multi_agent_env
-from sb3_clwpo.common.vec_env import MultiAgentVecEnv
 
 
 def evaluate_team_policy(
     model: Any,
-    env: MultiAgentVecEnv,
+    env: VecEnv,
     n_eval_episodes: int = 10,
     deterministic: bool = True,
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -29,13 +29,13 @@ def evaluate_team_policy(
     result does not favour short episodes. Recurrent state is carried and reset per episode.
 
     :param model: Anything with SB3's ``predict(obs, state, episode_start, deterministic)``
-    :param env: A ``MultiAgentVecEnv``; it is reset first
+    :param env: A ``MultiAgentVecEnv``, possibly inside SB3 ``VecEnvWrapper``s; it is reset first
     :param n_eval_episodes: Number of team episodes
     :param deterministic: Greedy actions
     :return: ``(returns, lengths)``, arrays of ``n_eval_episodes``
     """
-    env = check_multi_agent_env(env)
-    n_copies, n_agents = env.n_copies, env.n_agents
+    inner = check_multi_agent_env(env)  # the layout; the steps go through env's own wrappers (e.g. VecNormalize)
+    n_copies, n_agents = inner.n_copies, inner.n_agents
     targets = np.array([(n_eval_episodes + c) // n_copies for c in range(n_copies)], dtype=int)
     counts = np.zeros(n_copies, dtype=int)
     returns: list[float] = []
@@ -49,7 +49,7 @@ def evaluate_team_policy(
         episode_starts = dones
         for copy in np.flatnonzero(dones.reshape(n_copies, n_agents)[:, 0]):
             if counts[copy] < targets[copy]:
-                episode = infos[copy * n_agents]["episode"]
+                episode = infos[copy * n_agents]["team_episode"]
                 returns.append(float(episode["r"]))
                 lengths.append(int(episode["l"]))
                 counts[copy] += 1
@@ -62,7 +62,8 @@ class TeamEvalCallback(EvalCallback):
     env, logs ``eval/mean_reward`` and ``eval/mean_ep_length``, writes ``evaluations.npz`` (``timesteps``,
     ``results``: team returns, ``ep_lengths``) and saves ``best_model.zip`` on a new best mean return.
 
-    :param eval_env: A ``MultiAgentVecEnv`` used only for evaluation
+    :param eval_env: A ``MultiAgentVecEnv`` (possibly inside SB3 ``VecEnvWrapper``s, as the training env) used only
+        for evaluation
     :param callback_on_new_best: Callback triggered on a new best model
     :param callback_after_eval: Callback triggered after every evaluation
     :param n_eval_episodes: Team episodes per evaluation
@@ -75,7 +76,7 @@ class TeamEvalCallback(EvalCallback):
 
     def __init__(
         self,
-        eval_env: MultiAgentVecEnv,
+        eval_env: VecEnv,
         callback_on_new_best: BaseCallback | None = None,
         callback_after_eval: BaseCallback | None = None,
         n_eval_episodes: int = 5,
@@ -85,8 +86,9 @@ class TeamEvalCallback(EvalCallback):
         deterministic: bool = True,
         verbose: int = 1,
     ) -> None:
+        check_multi_agent_env(eval_env)
         super().__init__(
-            check_multi_agent_env(eval_env),
+            eval_env,
             callback_on_new_best=callback_on_new_best,
             callback_after_eval=callback_after_eval,
             n_eval_episodes=n_eval_episodes,
@@ -97,11 +99,14 @@ class TeamEvalCallback(EvalCallback):
             verbose=verbose,
             warn=False,
         )
-        self.eval_env: MultiAgentVecEnv
 
     def _on_step(self) -> bool:
         if self.eval_freq <= 0 or self.n_calls % self.eval_freq != 0:
             return True
+        # As SB3's EvalCallback: a VecNormalize around the eval env takes the training env's statistics.
+        # Its error, when the two are not wrapped the same way, says so.
+        if self.model.get_vec_normalize_env() is not None:
+            sync_envs_normalization(self.training_env, self.eval_env)
         returns, lengths = evaluate_team_policy(self.model, self.eval_env, self.n_eval_episodes, self.deterministic)
         self.evaluations_timesteps.append(self.num_timesteps)
         self.evaluations_results.append(list(returns))

@@ -32,10 +32,10 @@ from stable_baselines3.common.vec_env import VecEnv
 from torch import nn
 
 from sb3_clwpo.common.buffers import MultiAgentSequenceReplayBuffer
-from sb3_clwpo.common.env_checker import check_multi_agent_env
+from sb3_clwpo.common.env_checker import check_multi_agent_env, multi_agent_layout
 from sb3_clwpo.common.precision import resolve_mixed_precision
 from sb3_clwpo.common.type_aliases import MultiAgentSequenceSamples
-from sb3_clwpo.common.vec_env import MultiAgentLayout, MultiAgentVecEnv
+from sb3_clwpo.common.vec_env import MultiAgentLayout
 
 SelfMultiAgentOffPolicyAlgorithm = TypeVar("SelfMultiAgentOffPolicyAlgorithm", bound="MultiAgentOffPolicyAlgorithm")
 
@@ -92,10 +92,8 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
             )
         self.env_layout: MultiAgentLayout | None = None
         if env is not None:
-            vec_env = check_multi_agent_env(env)
-            self.env_layout = vec_env.layout()
-            validate_seq_len(seq_len, vec_env.max_episode_steps)
-            env = vec_env
+            self.env_layout = multi_agent_layout(env)  # type: ignore[arg-type]
+            validate_seq_len(seq_len, check_multi_agent_env(env).max_episode_steps)
         self.seq_len = seq_len
         self.mixed_precision = mixed_precision
         replay_buffer_kwargs = dict(replay_buffer_kwargs or {})
@@ -121,9 +119,9 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
         assert self.env_layout is not None, "The model has no env layout (load it with an env or from a file)."
         return self.env_layout.n_agents
 
-    def _check_layout(self, env: MultiAgentVecEnv) -> None:
+    def _check_layout(self, env: VecEnv) -> None:
         """Refuse an env of another task: same spaces are not enough (pistonball_5 and _6 share them)."""
-        saved, new = self.env_layout, env.layout()
+        saved, new = self.env_layout, multi_agent_layout(env)
         if saved is None:
             return
         for field in ("task", "n_agents", "agent_ids", "observation_space", "action_space"):
@@ -136,9 +134,8 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
 
     def _setup_model(self) -> None:
         if self.env is not None:
-            vec_env = check_multi_agent_env(self.env)
-            self._check_layout(vec_env)
-            self.env_layout = vec_env.layout()
+            self._check_layout(self.env)
+            self.env_layout = multi_agent_layout(self.env)
         if self.env_layout is None:
             raise ValueError("A multi-agent algorithm needs an env (or a saved layout) to build its networks.")
         self.replay_buffer_kwargs["n_agents"] = self.env_layout.n_agents
@@ -148,10 +145,10 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
         super()._setup_model()
 
     def set_env(self, env: GymEnv, force_reset: bool = True) -> None:
-        vec_env = check_multi_agent_env(env)
-        self._check_layout(vec_env)
-        super().set_env(vec_env, force_reset=force_reset)
-        self.env_layout = vec_env.layout()
+        check_multi_agent_env(env)
+        self._check_layout(env)  # type: ignore[arg-type]
+        super().set_env(env, force_reset=force_reset)
+        self.env_layout = multi_agent_layout(env)  # type: ignore[arg-type]
         self._last_state = None
 
     @classmethod
@@ -243,6 +240,17 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
                 scaled_action = np.clip(scaled_action + action_noise(), -1, 1)
             return self.policy.unscale_action(scaled_action), scaled_action
         return unscaled_action, unscaled_action
+
+    def _update_info_buffer(self, infos: list[dict[str, Any]], dones: np.ndarray | None = None) -> None:
+        """SB3's, on the team records only: one per finished copy, even when a ``VecMonitor`` adds one per agent."""
+        n_agents = self.n_agents
+        team_infos = [
+            {"episode": info["team_episode"], **({"is_success": info["is_success"]} if "is_success" in info else {})}
+            if "team_episode" in info
+            else {}
+            for info in infos[::n_agents]
+        ]
+        super()._update_info_buffer(team_infos, None if dones is None else dones[::n_agents])
 
     def collect_rollouts(
         self,

@@ -12,7 +12,8 @@ before we could see it. On top of SuperSuit it fixes what silently corrupts an o
 
 - ``seed`` / ``reset(seed=...)`` work (SuperSuit's SB3 wrapper raises ``AttributeError``);
 - a time-limit end sets ``info["TimeLimit.truncated"] = True`` so targets bootstrap there;
-- each finished copy reports one team-level ``info["episode"]`` (in the info of its first agent);
+- each finished copy reports one team-level ``info["episode"]`` (in the info of its first agent, and as
+  ``info["team_episode"]``, which outer SB3 wrappers such as ``VecMonitor`` leave alone);
 - copies in different worker processes get distinct seeds (SuperSuit gives worker ``p`` the seed
   ``seed + p`` and its ``j``-th copy ``seed + p + j``, so workers overlap); here copy ``c`` always
   gets ``seed + c``, whatever ``num_cpus`` is;
@@ -151,11 +152,14 @@ class MultiAgentVecEnv(VecEnv):
                     infos[idx]["terminal_observation"] = self._to_channel_first(
                         np.asarray(infos[idx]["terminal_observation"])[None]
                     )[0]
-            infos[first]["episode"] = {
+            episode = {
                 "r": float(self._episode_returns[copy].mean()),
                 "l": int(self._episode_lengths[copy]),
                 "t": round(time.time() - self._t_start, 6),
             }
+            # "episode" is SB3's Monitor key, which an outer VecMonitor overwrites with one agent's own return;
+            # "team_episode" is the same record under a key no SB3 wrapper touches, and what this package reads.
+            infos[first]["episode"] = infos[first]["team_episode"] = episode
             self._episode_returns[copy] = 0.0
             self._episode_lengths[copy] = 0
         return self._to_channel_first(obs), rewards, dones, infos
@@ -209,6 +213,10 @@ class MultiAgentVecEnv(VecEnv):
 
     def env_is_wrapped(self, wrapper_class: type[gym.Wrapper], indices: VecEnvIndices = None) -> list[bool]:
         """Whether the PettingZoo env behind each flat index has ``wrapper_class`` anywhere in its wrapper chain."""
+        if issubclass(wrapper_class, gym.Wrapper) and getattr(self.venv, "vec_envs", None) is None:
+            # A gymnasium wrapper (e.g. SB3's Monitor, which VecMonitor asks about) cannot wrap a PettingZoo env, so
+            # the answer is known without reaching the worker processes.
+            return [False for _ in self._get_indices(indices)]
         copies, envs = self._copy_envs(indices)
         wrapped = {copy: any(isinstance(layer, wrapper_class) for layer in _wrapper_chain(env)) for copy, env in envs.items()}
         return [wrapped[copy] for copy in copies]
