@@ -2,10 +2,10 @@
 ``make_vec_env``: a registered task or any ``ParallelEnv`` factory, ``n_envs`` times, as a ``MultiAgentVecEnv``
 (as SB3's ``common/env_util.py`` builds its vec envs).
 
-Pipeline: PettingZoo ``ParallelEnv`` -> SuperSuit ``color_reduction_v0`` / ``resize_v1`` /
-``frame_stack_v1`` / ``dtype_v0`` -> ``pettingzoo_env_to_vec_env_v1`` -> ``concat_vec_envs_v1`` ->
-``MultiAgentVecEnv``. The flat SB3 index is ``copy * n_agents + agent`` (copy-major, agent order =
-``possible_agents``).
+Pipeline: PettingZoo ``ParallelEnv`` -> ``KeepDepartedAgents`` (agents that leave mid-episode, ``agent_exits.py``)
+-> SuperSuit ``color_reduction_v0`` / ``resize_v1`` / ``frame_stack_v1`` / ``dtype_v0`` ->
+``pettingzoo_env_to_vec_env_v1`` -> ``concat_vec_envs_v1`` -> ``MultiAgentVecEnv``. The flat SB3 index is
+``copy * n_agents + agent`` (copy-major, agent order = ``possible_agents``).
 """
 
 import warnings
@@ -16,6 +16,7 @@ import supersuit as ss
 from gymnasium import spaces
 from pettingzoo.utils.env import ParallelEnv
 
+from sb3_clwpo.common.agent_exits import KeepDepartedAgents
 from sb3_clwpo.common.env_checker import check_parallel_env, is_image_space
 from sb3_clwpo.common.tasks import TASKS, ParallelEnvFactory
 from sb3_clwpo.common.vec_env import MultiAgentVecEnv
@@ -92,6 +93,9 @@ def make_vec_env(
     env = check_parallel_env(factory(**kwargs), f"Task {name!r}")
     agent_ids = list(env.possible_agents)
     max_cycles = _max_cycles(env)
+    if isinstance(env.observation_space(agent_ids[0]), spaces.Box):
+        # Agents that leave mid-episode stay in the team with blank observations until it ends (agent_exits.py).
+        env = KeepDepartedAgents(env)
     env = _preprocess(env, image_size, grayscale, frame_stack)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", UserWarning)
