@@ -100,3 +100,60 @@ def test_algorithms_learn_on_an_env_whose_agents_leave(model_class, kwargs) -> N
     env = make_vec_env(lambda: LeavingTeamEnv(max_cycles=5), n_envs=2, seed=0)
     model = model_class("MlpPolicy", env, seed=0, **kwargs).learn(300)
     assert len(model.ep_info_buffer) == 300 // (5 * 3 * 2) * 2
+
+
+def test_the_buffer_records_which_agents_act() -> None:
+    env = make_vec_env(lambda: LeavingTeamEnv(max_cycles=5), n_envs=1, seed=0)
+    model = MASAC("MlpPolicy", env, seed=0, **{**TINY_MASAC, "learning_starts": 1000}).learn(15)
+    buffer = model.replay_buffer
+    # Rows: reset (all act), then the observations after steps 1..5 (b gone after 2, c after 3, the team ends at 5).
+    active = buffer.active[: buffer.pos_per_copy[0], 0].tolist()
+    assert active == [[True] * 3, [True] * 3, [True, False, True], [True, False, False], [True, False, False],
+                      [True] * 3]  # fmt: skip
+    sample = buffer.sample(2, seq_len=6)
+    assert sample.active.shape == (2, 6, 3) and set(sample.active.unique().tolist()) == {0.0, 1.0}
+
+
+def _perturbed(data, agent: int, field: str):
+    value = getattr(data, field).clone()
+    value[:, :, agent] = value[:, :, agent] + 1 if value.dtype.is_floating_point else 1 - value[:, :, agent]
+    return data._replace(**{field: value})
+
+
+@pytest.mark.parametrize(
+    ("model_class", "kwargs", "field", "key"),
+    [
+        (MASAC, TINY_MASAC, "rewards", "train/critic_loss"),
+        (MASAC, TINY_MASAC, "rewards", "train/actor_loss"),
+        (CLWPO, {**TINY_CLWPO, "seq_len": 4}, "rewards", "train/critic_loss"),
+        (CLWPO, {**TINY_CLWPO, "seq_len": 4}, "actions", "teammates/loss"),
+    ],
+)
+def test_departed_agents_are_masked_out_of_the_losses(model_class, kwargs, field: str, key: str) -> None:
+    import copy
+
+    import torch as th
+
+    env = make_vec_env(lambda: LeavingTeamEnv(max_cycles=5), n_envs=2, seed=0)
+    model = model_class("MlpPolicy", env, seed=0, **kwargs).learn(120)
+    data = model.replay_buffer.sample(8, seq_len=model.seq_len)
+    gone = data._replace(active=th.cat([data.active[..., :1], th.zeros_like(data.active[..., 1:])], dim=-1))
+    # Each update starts from the same parameters, optimizer states and random stream.
+    optimizers = [o for o in vars(model.policy).values() if isinstance(o, th.optim.Optimizer)]
+    optimizers += [model.ent_coef_optimizer]
+    snapshot = copy.deepcopy(
+        (model.policy.state_dict(), [o.state_dict() for o in optimizers], model.log_ent_coef.detach().clone())
+    )
+
+    def update(batch) -> float:
+        model.policy.load_state_dict(snapshot[0])
+        for optimizer, state in zip(optimizers, snapshot[1], strict=True):
+            optimizer.load_state_dict(copy.deepcopy(state))  # it keeps the given tensors and steps them in place
+        with th.no_grad():
+            model.log_ent_coef.copy_(snapshot[2])
+        th.manual_seed(0)
+        return model._update(batch)[key]
+
+    assert update(gone) == pytest.approx(update(_perturbed(gone, 2, field)), rel=1e-6)
+    # ... while the same change does move it when the agent acts.
+    assert update(data) != pytest.approx(update(_perturbed(data, 2, field)), rel=1e-6)

@@ -170,9 +170,11 @@ def test_callbacks_progress_bar_checkpoint_eval_and_episode_log(env, tmp_path) -
         TeamEpisodeLogger(str(tmp_path / "episodes.csv")),
         StopTrainingOnTeamEpisodes(4),
     ]
-    model = MASAC("CnnPolicy", env, **TINY_MASAC)
+    model = MASAC("CnnPolicy", env, seed=0, **TINY_MASAC)
     model.learn(10_000, callback=callbacks, progress_bar=True)
-    assert callbacks[-1].n_episodes == 4  # stopped by team episodes, not at 10_000 steps
+    # Stopped by team episodes, not at 10_000 steps: 4, or 5 when both copies end on the step of the 4th.
+    n_episodes = callbacks[-1].n_episodes
+    assert n_episodes in (4, 5) and model.num_timesteps < 10_000
     assert len(os.listdir(tmp_path / "ckpt")) >= 1
     evaluations = np.load(tmp_path / "evaluations.npz")
     assert evaluations["results"].shape == (len(evaluations["timesteps"]), 2)
@@ -180,7 +182,7 @@ def test_callbacks_progress_bar_checkpoint_eval_and_episode_log(env, tmp_path) -
     assert (tmp_path / "best_model.zip").exists()
     log = pd.read_csv(tmp_path / "episodes.csv")
     assert list(log.columns) == ["episode", "steps", "team_return", "env_steps", "wall_seconds"]
-    assert log["episode"].tolist() == [1, 2, 3, 4] and log["steps"].between(1, 15).all()
+    assert log["episode"].tolist() == list(range(1, n_episodes + 1)) and log["steps"].between(1, 15).all()
 
 
 def test_nan_loss_raises_clear_error(env) -> None:

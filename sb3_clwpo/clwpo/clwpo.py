@@ -328,7 +328,10 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
         # the posterior mean: the samples' noise would otherwise dominate the policies' input.
         attached = policy.representation.features(posterior.hidden, posterior.local_mean, posterior.embed)  # (B, T, n, F)
         features = attached.detach()
+        # A transition is valid within an episode, for the agents that act at t (not those that have left).
         valid_rows = (1.0 - data.is_first[:, 1:]).flatten()
+        active = data.active[:, :-1].flatten(0, 1)  # (N, n)
+        valid = valid_rows.unsqueeze(-1) * active
         features_t, features_next = features[:, :-1].flatten(0, 1), features[:, 1:].flatten(0, 1)
         state, next_state = features_t.flatten(-2), features_next.flatten(-2)  # every agent's features side by side
         actions = data.actions[:, 1:].flatten(0, 1)
@@ -336,7 +339,7 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
         terminated = data.terminated[:, 1:].flatten()
 
         # 3. Teammate models (Eq. 8-9) and their errors, which set the adaptive horizon (Eq. 10).
-        mate_loss, mate_params = teammate_loss(policy, features_t, actions, valid_rows)
+        mate_loss, mate_params = teammate_loss(policy, features_t, actions, valid)
         self._step(policy.teammate_optimizer, mate_loss, "teammates/loss")
         errors = self.teammate_error_tracker.update(teammate_errors(policy, features_t, mate_params).cpu())
         horizons = self.rollout_horizons()
@@ -344,7 +347,6 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
 
         # 4. MASAC critics on every agent's features (Eq. 3-4).
         ent_coef = self.log_ent_coef.detach().exp()
-        valid = valid_rows.unsqueeze(-1).expand(-1, n)
         with th.no_grad():
             next_sample = policy.act(features_next)
         # The TD target reads the detached features at t + 1 either way; only the critics' input at t may carry
@@ -373,10 +375,14 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
             *(x.flatten(0, 1) for x in (posterior.policy_global, posterior.hidden, posterior.local_mean, posterior.embed))
         )
         n_starts = start.global_latent.shape[0]
+        start_active = data.active.flatten(0, 1)  # (B * T, n)
         if self.imagination_batch_size is not None and self.imagination_batch_size < n_starts:
             rows = th.randperm(n_starts, device=self.device)[: self.imagination_batch_size]
             start = ImaginationStart(*(x[rows] for x in start))
+            start_active = start_active[rows]
         imagination = imagine(policy, start, horizons, self.gamma, self.lam)
+        # An agent that has left imagines nothing from there: its trajectories leave the actor and value losses.
+        imagination = imagination._replace(mask=imagination.mask * start_active)
         return_scale = self.return_normalizer.update(imagination.returns, imagination.mask)
         imagination_loss = imagination_actor_loss(
             imagination, imagination_entropy_weight(ent_coef, self.model_free_weight), return_scale

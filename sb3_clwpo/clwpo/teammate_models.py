@@ -29,7 +29,8 @@ def teammate_loss(
     :param policy: The CLWPO policy
     :param features: ``(N, n, F)`` every agent's features ``f^j_t`` (detached here)
     :param actions: ``(N, n)`` or ``(N, n, d)`` the actions ``a^j_t`` taken there
-    :param valid: ``(N,)`` 1 where ``actions`` belong to ``features``' step (not across a reset)
+    :param valid: ``(N, n)`` 1 where agent ``j``'s action belongs to ``features``' step (not across a reset, and
+        ``j`` has not left); a pair ``(i, j)`` counts where both are valid
     :return: ``(loss, the models' outputs (N, n_i, n_j, k), detached)``
     """
     n = policy.n_agents
@@ -41,7 +42,7 @@ def teammate_loss(
     else:
         predicted = th.tanh(params[..., : policy.head.action_dim])
         per_pair = F.smooth_l1_loss(predicted, actions.float().unsqueeze(1).expand_as(predicted), reduction="none").sum(-1)
-    pair_mask = (1.0 - th.eye(n, device=features.device)) * valid.view(-1, 1, 1)
+    pair_mask = (1.0 - th.eye(n, device=features.device)) * valid.unsqueeze(-1) * valid.unsqueeze(-2)
     return (per_pair * pair_mask).sum() / pair_mask.sum().clamp(min=1.0), params.detach()
 
 

@@ -51,6 +51,7 @@ class MultiAgentSequenceReplayBuffer(ReplayBuffer):
     is_first: np.ndarray
     terminated: np.ndarray
     truncated: np.ndarray
+    active: np.ndarray
 
     def __init__(
         self,
@@ -107,6 +108,8 @@ class MultiAgentSequenceReplayBuffer(ReplayBuffer):
         self.is_first = np.zeros(team[:2], dtype=bool)
         self.terminated = np.zeros(team[:2], dtype=bool)
         self.truncated = np.zeros(team[:2], dtype=bool)
+        # Agents that left mid-episode (``info["active"] = False``, common/agent_exits.py) are masked out of the losses
+        self.active = np.ones(team, dtype=bool)
         self.pos_per_copy = np.zeros(self.n_copies, dtype=np.int64)
         self.full_per_copy = np.zeros(self.n_copies, dtype=bool)
         # Each copy starts an episode before its first transition, and after each end
@@ -120,7 +123,15 @@ class MultiAgentSequenceReplayBuffer(ReplayBuffer):
             return
         total_bytes = sum(
             arr.nbytes
-            for arr in (self.observations, self.actions, self.rewards, self.is_first, self.terminated, self.truncated)
+            for arr in (
+                self.observations,
+                self.actions,
+                self.rewards,
+                self.is_first,
+                self.terminated,
+                self.truncated,
+                self.active,
+            )
         )
         available_bytes = psutil.virtual_memory().available
         if total_bytes > available_bytes:
@@ -152,6 +163,7 @@ class MultiAgentSequenceReplayBuffer(ReplayBuffer):
         is_first: bool,
         terminated: np.ndarray | bool,
         truncated: np.ndarray | bool,
+        active: np.ndarray | bool = True,
     ) -> None:
         """
         Write one row at the write position of each copy in ``copies``, then advance those positions.
@@ -163,6 +175,7 @@ class MultiAgentSequenceReplayBuffer(ReplayBuffer):
         :param is_first: Whether ``obs`` is the first observation of an episode
         :param terminated: Whether ``obs`` is the terminal observation of an episode that really ended
         :param truncated: Whether ``obs`` is the last observation of an episode cut by a time limit
+        :param active: Per agent, whether it acts from ``obs`` (False once it has left the episode)
         """
         rows = self.pos_per_copy[copies]
         # Every field is written, so a recycled row keeps nothing from the data it overwrites
@@ -172,6 +185,7 @@ class MultiAgentSequenceReplayBuffer(ReplayBuffer):
         self.is_first[rows, copies] = is_first
         self.terminated[rows, copies] = terminated
         self.truncated[rows, copies] = truncated
+        self.active[rows, copies] = active
         rows = rows + 1
         self.full_per_copy[copies[rows == self.capacity]] = True
         self.pos_per_copy[copies] = rows % self.capacity
@@ -195,7 +209,9 @@ class MultiAgentSequenceReplayBuffer(ReplayBuffer):
         :param action: Actions taken, ``(n_envs,)`` or ``(n_envs, 1)`` for Discrete, ``(n_envs, act_dim)`` for Box
         :param reward: Rewards received, ``(n_envs,)``
         :param done: Episode ends, ``(n_envs,)``; all agents of a copy end together, agent 0 is read
-        :param infos: One dict per flat env; ``"TimeLimit.truncated"`` of agent 0 tells a time-limit end
+        :param infos: One dict per flat env; ``"TimeLimit.truncated"`` of agent 0 tells a time-limit end, and
+            ``"active"`` (default True) whether the agent acts from ``next_obs``. Reset observations count every
+            agent as active
         """
         team = (self.n_copies, self.n_agents)
         obs = np.asarray(obs).reshape(*team, *self.obs_shape)
@@ -216,7 +232,8 @@ class MultiAgentSequenceReplayBuffer(ReplayBuffer):
         starting = np.flatnonzero(self.needs_first_row)
         if starting.size > 0:
             self._write_rows(starting, obs[starting], 0, 0.0, is_first=True, terminated=False, truncated=False)
-        self._write_rows(np.arange(self.n_copies), next_obs, action, reward, False, terminated, truncated)
+        active = np.array([bool(info.get("active", True)) for info in infos]).reshape(team)
+        self._write_rows(np.arange(self.n_copies), next_obs, action, reward, False, terminated, truncated, active)
         # SB3's VecEnv auto-resets, so next call's ``obs`` of a finished copy is its new episode's first observation
         self.needs_first_row = team_done.copy()
 
@@ -290,4 +307,5 @@ class MultiAgentSequenceReplayBuffer(ReplayBuffer):
             is_first=self.to_torch(self.is_first[rows, copies].astype(np.float32), copy=False),
             terminated=self.to_torch(self.terminated[rows, copies].astype(np.float32), copy=False),
             truncated=self.to_torch(self.truncated[rows, copies].astype(np.float32), copy=False),
+            active=self.to_torch(self.active[rows, copies].astype(np.float32), copy=False),
         )

@@ -15,7 +15,7 @@ class MultiAgentSequenceSamples(NamedTuple):
     action/reward; the terminal observation of an episode is a row of its own with
     ``terminated`` or ``truncated`` set. A transition ``(o_t, a_t, r_t, o_{t+1})`` is therefore
     ``(observations[:, t], actions[:, t + 1], rewards[:, t + 1], observations[:, t + 1])`` and is
-    valid where ``is_first[:, t + 1] == 0``.
+    valid where ``is_first[:, t + 1] == 0``, for the agents with ``active[:, t] == 1``.
     """
 
     observations: th.Tensor  # (B, T, n_agents, *obs_shape), stored dtype (uint8 for images)
@@ -24,3 +24,4 @@ class MultiAgentSequenceSamples(NamedTuple):
     is_first: th.Tensor  # (B, T) float32
     terminated: th.Tensor  # (B, T) float32
     truncated: th.Tensor  # (B, T) float32
+    active: th.Tensor  # (B, T, n_agents) float32: 1 where the agent acts at o_t (0 once it has left the episode)

@@ -144,8 +144,8 @@ class MASAC(MultiAgentOffPolicyAlgorithm):
         batch = features.shape[0]
         state, next_state = features[:, 0].reshape(batch, -1), features[:, 1].detach().reshape(batch, -1)
         actions, rewards = data.actions[:, 1], data.rewards[:, 1]
-        # A window that crosses a reset (row 1 starts an episode) is not a transition.
-        valid = (1.0 - data.is_first[:, 1]).unsqueeze(-1).expand_as(rewards)
+        # A window that crosses a reset (row 1 starts an episode) is not a transition; nor is it for an agent that has left.
+        valid = (1.0 - data.is_first[:, 1]).unsqueeze(-1) * data.active[:, 0]
         ent_coef = self.log_ent_coef.detach().exp()
         with th.no_grad():
             next_sample = policy.act(features[:, 1])
@@ -158,7 +158,9 @@ class MASAC(MultiAgentOffPolicyAlgorithm):
         # Actors on detached features (the encoder learns from the critic), against the updated critics.
         sample = policy.act(features[:, 0].detach())
         actor_terms, entropy = soft_actor_loss(head, policy.q_values, state.detach(), actions, sample, ent_coef)
-        actor_loss = actor_terms.mean()
+        # Every sampled state trains the actors (no transition is needed), except those of agents that have left.
+        acting = data.active[:, 0]
+        actor_loss = (actor_terms * acting).sum() / acting.sum().clamp(min=1.0)
         self._step(policy.actor_optimizer, actor_loss, "actor_loss")
 
         ent_coef_loss = temperature_loss(self.log_ent_coef, entropy, self.target_entropy_value)
