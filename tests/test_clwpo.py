@@ -179,7 +179,7 @@ def test_gradients_flow_where_the_paper_says(trained: CLWPO) -> None:
 
     _zero(policy)
     features = policy.representation.features(post.hidden, post.local_mean, post.embed).detach()[:, :-1].flatten(0, 1)
-    teammate_loss(policy, features, data.actions[:, 1:].flatten(0, 1), th.ones(features.shape[0]))[0].backward()
+    teammate_loss(policy, features, data.actions[:, 1:].flatten(0, 1), th.ones(features.shape[:2]))[0].backward()
     assert _grads(policy.teammates)
     assert not any(_grads(m) for m in (policy.actor, policy.critic, policy.value, policy.representation, policy.world))
 

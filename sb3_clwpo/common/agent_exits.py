@@ -8,9 +8,9 @@ as a PettingZoo parallel wrapper placed first in ``make_vec_env``'s pipeline:
 
 - an agent that has left gets a blank (all-zero) observation and reward 0, and its actions are not sent to the
   env; its infos say ``"active": False`` (``True`` while it acts);
-- an agent's own termination does not end the team's episode: the episode ends when the env has no agents left,
-  and then every agent reports the team's end (truncated if any of the last agents was truncated, as a time
-  limit, otherwise terminated), so ``MultiAgentVecEnv``'s team-level ``done`` stays right;
+- an agent's own termination does not end the team's episode: the episode ends when the env has no agents left
+  (or every agent that acted is done), and then every agent reports the team's end (terminated if any of the
+  last agents was, otherwise truncated, as a time limit), so ``MultiAgentVecEnv``'s team-level ``done`` stays right;
 - for envs whose agents never leave it changes nothing but adding ``"active": True``.
 
 Team statistics: an agent's return stops growing when it leaves (its later rewards are 0); the team return is the
@@ -52,11 +52,14 @@ class KeepDepartedAgents(BaseParallelWrapper):
 
     def step(self, actions: dict[str, Any]) -> tuple[dict, dict, dict, dict, dict]:
         acting = list(self.env.agents)
-        obs, rewards, _, truncs, infos = self.env.step({agent: actions[agent] for agent in acting})
+        obs, rewards, terms, truncs, infos = self.env.step({agent: actions[agent] for agent in acting})
         live = set(self.env.agents)
-        team_over = not live
-        truncated = team_over and any(bool(truncs.get(agent, False)) for agent in acting)
-        terminated = team_over and not truncated
+        ended = {agent for agent in acting if terms.get(agent, False) or truncs.get(agent, False)}
+        # Over when no agent is left, or when every agent that acted is done (some envs keep done agents listed).
+        team_over = not live or ended == set(acting)
+        # As MultiAgentVecEnv reads a team's end: a termination of any last agent wins over a time limit.
+        terminated = team_over and any(bool(terms.get(agent, False)) for agent in acting)
+        truncated = team_over and not terminated
         # At the team's end SuperSuit keeps each agent's last observation as its terminal one: the real ones then.
         shown = set(self.agents) if team_over else live
         out_obs = {agent: obs.get(agent, self._blank) if agent in shown else self._blank for agent in self.agents}
