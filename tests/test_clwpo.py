@@ -430,3 +430,21 @@ def test_recurrent_state_from_another_number_of_envs_is_named(trained: CLWPO) ->
 def test_learning_rate_must_be_a_number_or_schedule(learning_rate: object) -> None:
     with pytest.raises(ValueError, match=r"learning_rate must be a float or a schedule.*learning_rate=3e-4"):
         CLWPO("CnnPolicy", tiny_env(), learning_rate=learning_rate)  # type: ignore[arg-type]
+
+
+def test_temperatures_take_their_own_learning_rate() -> None:
+    # The temperatures (Eq. 5) step at ent_coef_learning_rate, which the learning-rate schedule does not override;
+    # without it they follow learning_rate, as in SB3's SAC.
+    model = tiny_model(seed=0, learning_rate=1e-4, ent_coef_learning_rate=5e-3)
+    model.learn(150)
+    assert model.ent_coef_optimizer is not None
+    assert model.ent_coef_optimizer.param_groups[0]["lr"] == 5e-3
+    assert model.policy.actor_optimizer.param_groups[0]["lr"] == 1e-4
+    same = tiny_model(seed=0, learning_rate=1e-4)
+    same.learn(150)
+    assert same.ent_coef_optimizer is not None and same.ent_coef_optimizer.param_groups[0]["lr"] == 1e-4
+    # Faster temperatures move further in the same number of updates.
+    moved = float((model.log_ent_coef - np.log(0.1)).abs().max())
+    assert moved > 5 * float((same.log_ent_coef - np.log(0.1)).abs().max())
+    with pytest.raises(ValueError, match="ent_coef_learning_rate"):
+        tiny_model(ent_coef_learning_rate=-1.0)

@@ -109,6 +109,9 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
         (Eq. 5). The default starts them at 0.1: CLWPO updates once per ``train_freq`` env steps and Adam moves
         ``log alpha`` by about the learning rate per update, so from 1 the policies would stay near uniform
         for most of a 300-episode run (``benchmarks/results/archive/clwpo_tuning``)
+    :param ent_coef_learning_rate: Learning rate of the temperatures (Eq. 5); None: ``learning_rate`` (SB3's
+        SAC). Adam moves ``log alpha`` by about this much per update, and CLWPO updates once per ``train_freq`` env
+        steps, so at ``learning_rate`` a temperature moves by about 0.2 in log space over a 300-episode run
     :param target_entropy: ``"auto"`` or a float
     :param action_noise: Optional extra exploration noise (continuous actions)
     :param replay_buffer_class: Replay buffer class (default ``MultiAgentSequenceReplayBuffer``)
@@ -156,6 +159,7 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
         error_decay: float = 0.99,
         critic_representation_weight: float = 1.0,
         ent_coef: str | float = "auto_0.1",
+        ent_coef_learning_rate: float | None = None,
         target_entropy: str | float = "auto",
         action_noise: ActionNoise | None = None,
         replay_buffer_class: type[ReplayBuffer] | None = None,
@@ -221,7 +225,9 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
         self.critic_representation_weight = float(critic_representation_weight)
         self.kl_balance, self.contrastive_temperature = float(kl_balance), float(contrastive_temperature)
         self.variance_weight = float(variance_weight)
-        self.ent_coef, self.target_entropy = ent_coef, target_entropy
+        if ent_coef_learning_rate is not None:
+            _check_weight("ent_coef_learning_rate", ent_coef_learning_rate, " (None: learning_rate)")
+        self.ent_coef, self.target_entropy, self.ent_coef_learning_rate = ent_coef, target_entropy, ent_coef_learning_rate
         if _init_setup_model:
             self._setup_model()
 
@@ -229,8 +235,9 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
         super()._setup_model()
         self._create_aliases()
         self.target_entropy_value = resolve_target_entropy(self.policy.head, self.target_entropy)
+        temperature_lr = self.lr_schedule(1) if self.ent_coef_learning_rate is None else self.ent_coef_learning_rate
         self.log_ent_coef, self.ent_coef_optimizer = make_temperatures(
-            self.ent_coef, self.n_agents, self.device, self.lr_schedule(1)
+            self.ent_coef, self.n_agents, self.device, temperature_lr
         )
         # On load, SB3 restores the saved tracker into __dict__ before calling _setup_model: keep it.
         tracker = getattr(self, "teammate_error_tracker", None)
@@ -275,7 +282,10 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
         # The world model keeps its own constant learning rate (world_model_learning_rate).
         policy = self.policy
         optimizers = [policy.teammate_optimizer, policy.critic_optimizer, policy.actor_optimizer, policy.value_optimizer]
-        return optimizers if self.ent_coef_optimizer is None else [*optimizers, self.ent_coef_optimizer]
+        # The temperatures follow the schedule unless they have a learning rate of their own.
+        if self.ent_coef_optimizer is None or self.ent_coef_learning_rate is not None:
+            return optimizers
+        return [*optimizers, self.ent_coef_optimizer]
 
     def _update_targets(self) -> None:
         polyak_update(self.critic.parameters(), self.critic_target.parameters(), self.tau)
