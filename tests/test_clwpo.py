@@ -440,7 +440,7 @@ def test_temperatures_take_their_own_learning_rate() -> None:
     assert model.ent_coef_optimizer is not None
     assert model.ent_coef_optimizer.param_groups[0]["lr"] == 5e-3
     assert model.policy.actor_optimizer.param_groups[0]["lr"] == 1e-4
-    same = tiny_model(seed=0, learning_rate=1e-4)
+    same = tiny_model(seed=0, learning_rate=1e-4, ent_coef_learning_rate=None)
     same.learn(150)
     assert same.ent_coef_optimizer is not None and same.ent_coef_optimizer.param_groups[0]["lr"] == 1e-4
     # Faster temperatures move further in the same number of updates.
@@ -448,3 +448,5 @@ def test_temperatures_take_their_own_learning_rate() -> None:
     assert moved > 5 * float((same.log_ent_coef - np.log(0.1)).abs().max())
     with pytest.raises(ValueError, match="ent_coef_learning_rate"):
         tiny_model(ent_coef_learning_rate=-1.0)
+    # The default target entropy of discrete actions is half of a uniform policy's (MASAC's: 0.89 of it).
+    assert model.target_entropy_value == pytest.approx(0.5 * np.log(model.action_space.n))

@@ -34,6 +34,9 @@ from sb3_clwpo.common.soft_actor_critic import (
 )
 from sb3_clwpo.common.type_aliases import MultiAgentSequenceSamples
 
+# CLWPO's "auto" target entropy for discrete actions, as a fraction of log|A| (MASAC's is 0.89).
+DISCRETE_TARGET_ENTROPY_SCALE = 0.5
+
 
 def _check_weight(name: str, value: Any, hint: str = "") -> None:
     """A loss weight must be a finite float >= 0."""
@@ -111,8 +114,12 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
         for most of a 300-episode run (``benchmarks/results/archive/clwpo_tuning``)
     :param ent_coef_learning_rate: Learning rate of the temperatures (Eq. 5); None: ``learning_rate`` (SB3's
         SAC). Adam moves ``log alpha`` by about this much per update, and CLWPO updates once per ``train_freq`` env
-        steps, so at ``learning_rate`` a temperature moves by about 0.2 in log space over a 300-episode run
-    :param target_entropy: ``"auto"`` or a float
+        steps, so at ``learning_rate`` a temperature moves by only about 0.2 in log space over a 300-episode run.
+        The default, 10 times that, let pistonball_5's temperatures follow the policies (screens 13-14,
+        ``docs/experiments.md``)
+    :param target_entropy: ``"auto"`` or a float. ``"auto"``: ``0.5 log|A|`` for discrete actions (half of a uniform
+        policy's; MASAC's 0.89 drove the policies back towards uniform once they had learned pistonball_5),
+        ``-act_dim`` for continuous ones
     :param action_noise: Optional extra exploration noise (continuous actions)
     :param replay_buffer_class: Replay buffer class (default ``MultiAgentSequenceReplayBuffer``)
     :param replay_buffer_kwargs: Keyword arguments of the replay buffer
@@ -159,7 +166,7 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
         error_decay: float = 0.99,
         critic_representation_weight: float = 1.0,
         ent_coef: str | float = "auto_0.1",
-        ent_coef_learning_rate: float | None = None,
+        ent_coef_learning_rate: float | None = 3e-3,
         target_entropy: str | float = "auto",
         action_noise: ActionNoise | None = None,
         replay_buffer_class: type[ReplayBuffer] | None = None,
@@ -234,7 +241,9 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
     def _setup_model(self) -> None:
         super()._setup_model()
         self._create_aliases()
-        self.target_entropy_value = resolve_target_entropy(self.policy.head, self.target_entropy)
+        self.target_entropy_value = resolve_target_entropy(
+            self.policy.head, self.target_entropy, discrete_scale=DISCRETE_TARGET_ENTROPY_SCALE
+        )
         temperature_lr = self.lr_schedule(1) if self.ent_coef_learning_rate is None else self.ent_coef_learning_rate
         self.log_ent_coef, self.ent_coef_optimizer = make_temperatures(
             self.ent_coef, self.n_agents, self.device, temperature_lr

@@ -201,12 +201,14 @@ def temperature_loss(log_ent_coef: th.Tensor, entropy: th.Tensor, target_entropy
 DISCRETE_TARGET_ENTROPY_SCALE = 0.89
 
 
-def resolve_target_entropy(head: ActionHead, target_entropy: str | float) -> float:
-    """``"auto"``: ``0.89 log|A|`` for discrete actions, ``-act_dim`` for continuous ones."""
+def resolve_target_entropy(
+    head: ActionHead, target_entropy: str | float, discrete_scale: float = DISCRETE_TARGET_ENTROPY_SCALE
+) -> float:
+    """``"auto"``: ``discrete_scale * log|A|`` (default 0.89) for discrete actions, ``-act_dim`` for continuous ones."""
     if target_entropy != "auto":
         return float(target_entropy)
     if isinstance(head, CategoricalHead):
-        return DISCRETE_TARGET_ENTROPY_SCALE * float(np.log(head.n_actions))
+        return discrete_scale * float(np.log(head.n_actions))
     return -float(head.act_dim)
 
 
