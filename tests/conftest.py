@@ -1,5 +1,6 @@
 """Tiny env and model configurations shared by the tests: small images, short episodes, small networks."""
 
+from collections.abc import Callable, Iterator
 from typing import Any
 
 import numpy as np
@@ -87,3 +88,19 @@ TINY_CLWPO: dict[str, Any] = {
     "train_freq": 2,
     "policy_kwargs": {"embed_dim": 16, "hidden_dim": 16, "local_dim": 8, "global_dim": 8, "mlp_dim": 32, "net_arch": [32]},
 }
+
+
+@pytest.fixture
+def make() -> Iterator[Callable[..., MultiAgentVecEnv]]:
+    """``make_vec_env`` with small images by default; closes every env (and its worker processes) afterwards."""
+    built: list[MultiAgentVecEnv] = []
+
+    def _make(task: Any = "pistonball_5", **kwargs: Any) -> MultiAgentVecEnv:
+        kwargs.setdefault("image_size", 16)
+        env = make_vec_env(task, **kwargs)
+        built.append(env)
+        return env
+
+    yield _make
+    for env in built:
+        env.close()

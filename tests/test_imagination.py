@@ -3,7 +3,7 @@
 import pytest
 import torch as th
 
-from sb3_clwpo.clwpo.imagination import Imagination, imagination_actor_loss
+from sb3_clwpo.clwpo.imagination import Imagination, imagination_actor_loss, imagination_entropy_weight
 from sb3_clwpo.clwpo.return_normalization import ReturnNormalizer
 
 
@@ -51,3 +51,13 @@ def test_return_normalizer_bad_arguments() -> None:
         ReturnNormalizer(low=95.0, high=5.0)
     with pytest.raises(ValueError, match="limit"):
         ReturnNormalizer(limit=0.0)
+
+
+@pytest.mark.parametrize(("model_free_weight", "share"), [(1.0, 0.0), (0.0, 1.0), (0.25, 0.75), (2.0, 0.0)])
+def test_actor_entropy_weight_is_counted_once(model_free_weight: float, share: float) -> None:
+    # MASAC's term brings model_free_weight * alpha of entropy weight, imagination the rest up to alpha.
+    alpha = th.tensor([0.5, 0.2])
+    weight = imagination_entropy_weight(alpha, model_free_weight)
+    th.testing.assert_close(weight, alpha * share)
+    if model_free_weight <= 1.0:
+        th.testing.assert_close(model_free_weight * alpha + weight, alpha)
