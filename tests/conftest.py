@@ -104,3 +104,19 @@ def make() -> Iterator[Callable[..., MultiAgentVecEnv]]:
     yield _make
     for env in built:
         env.close()
+
+
+# The experiments CLI's hyperparameters (env, eval and algorithm settings, as `--hyperparams` would give them) of
+# a tiny run of each algorithm: 15-step pistonball episodes in one copy, 36x36 images, tiny networks.
+TINY_ENV_AND_EVAL: dict[str, Any] = {"n_envs": 1, "image_size": 36, "max_cycles": 15, "eval_freq": 10, "n_eval_episodes": 1}
+TINY_TRAIN: dict[str, dict[str, Any]] = {
+    "masac": {**TINY_ENV_AND_EVAL, **TINY_MASAC, "learning_starts": 40, "batch_size": 4},
+    "clwpo": {**TINY_ENV_AND_EVAL, **TINY_CLWPO, "learning_starts": 40},
+    "ppo": {
+        **TINY_ENV_AND_EVAL,
+        "n_steps": 16,
+        "batch_size": 16,
+        "n_epochs": 1,
+        "policy_kwargs": {"features_extractor_kwargs": {"features_dim": 16}, "net_arch": [32]},
+    },
+}

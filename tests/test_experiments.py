@@ -24,20 +24,9 @@ from sb3_clwpo.experiments.plot import aggregate, make_plots, trailing_mean
 from sb3_clwpo.experiments.sweep import Job, JobResult, LocalBackend, load_sweep, run_sweep
 from sb3_clwpo.experiments.table import make_tables, time_to_target
 from sb3_clwpo.experiments.train import train
-from tests.conftest import TINY_CLWPO, TINY_MASAC
+from tests.conftest import TINY_TRAIN
 
-TINY_ENV = {"n_envs": 1, "image_size": 36, "max_cycles": 15, "eval_freq": 10, "n_eval_episodes": 1}
-TINY = {
-    "masac": {**TINY_ENV, **TINY_MASAC, "learning_starts": 40, "batch_size": 4},
-    "clwpo": {**TINY_ENV, **TINY_CLWPO, "learning_starts": 40},
-    "ppo": {
-        **TINY_ENV,
-        "n_steps": 16,
-        "batch_size": 16,
-        "n_epochs": 1,
-        "policy_kwargs": {"features_extractor_kwargs": {"features_dim": 16}, "net_arch": [32]},
-    },
-}
+TINY = TINY_TRAIN
 
 
 def as_overrides(hyperparams: dict) -> list[str]:

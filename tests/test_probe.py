@@ -25,13 +25,10 @@ from sb3_clwpo.experiments.probe import (
 )
 from sb3_clwpo.experiments.probe_state import ridge_r2, screen_width, state_reader
 from sb3_clwpo.experiments.train import train
-from tests.conftest import TINY_CLWPO, TINY_MASAC, tiny_env
+from tests.conftest import TINY_CLWPO, TINY_MASAC, TINY_TRAIN, tiny_env
 
-TINY_ENV = {"n_envs": 1, "image_size": 36, "max_cycles": 15, "eval_freq": 1000, "n_eval_episodes": 1}
-TINY = {
-    "clwpo": {**TINY_ENV, **TINY_CLWPO, "learning_starts": 40},
-    "masac": {**TINY_ENV, **TINY_MASAC, "learning_starts": 40, "batch_size": 4},
-}
+# Evaluations would only slow the probe's runs down.
+TINY = {algo: {**TINY_TRAIN[algo], "eval_freq": 1000} for algo in ("clwpo", "masac")}
 SOURCES = {"encoder", "actor_input", "critic_input"}
 
 
