@@ -128,3 +128,16 @@ def test_vec_monitor_on_worker_processes() -> None:
         env.step(np.array([env.action_space.sample() for _ in range(env.num_envs)]))
     finally:
         env.close()
+
+
+@pytest.mark.parametrize(("model_class", "kwargs"), MODELS)
+def test_vec_video_recorder_records_training(model_class: Any, kwargs: dict, tmp_path) -> None:
+    from stable_baselines3.common.vec_env import VecVideoRecorder
+
+    # pistonball renders rgb_array frames (its registry entry sets the render mode); record the first 20 steps.
+    env = VecVideoRecorder(tiny_env(), str(tmp_path), record_video_trigger=lambda step: step == 0, video_length=20)
+    model = model_class("CnnPolicy", env, seed=0, **kwargs)
+    model.learn(300)
+    env.close()
+    videos = list(tmp_path.glob("*.mp4"))
+    assert len(videos) == 1 and videos[0].stat().st_size > 0
