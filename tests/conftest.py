@@ -1,5 +1,6 @@
 """Tiny env and model configurations shared by the tests: small images, short episodes, small networks."""
 
+import copy
 from collections.abc import Callable, Iterator
 from typing import Any
 
@@ -120,3 +121,12 @@ TINY_TRAIN: dict[str, dict[str, Any]] = {
         "policy_kwargs": {"features_extractor_kwargs": {"features_dim": 16}, "net_arch": [32]},
     },
 }
+
+
+@pytest.fixture
+def tiny_kwargs() -> Callable[[type], dict[str, Any]]:
+    """A fresh copy of an algorithm's tiny configuration (``TINY_MASAC``, ``TINY_CLWPO``) that a test may change."""
+    from sb3_clwpo import CLWPO, MASAC
+
+    configs = {MASAC: TINY_MASAC, CLWPO: TINY_CLWPO}
+    return lambda model_class: copy.deepcopy(configs[model_class])

@@ -12,7 +12,7 @@ from stable_baselines3.common.logger import configure
 from sb3_clwpo import MASAC, TeamEvalCallback
 from sb3_clwpo.common.callbacks import StopTrainingOnTeamEpisodes, TeamEpisodeLogger
 from sb3_clwpo.common.soft_actor_critic import soft_state_value, soft_td_target
-from tests.conftest import TINY_MASAC, tiny_env
+from tests.conftest import tiny_env
 
 
 def test_soft_state_value_discrete_and_continuous_by_hand() -> None:
@@ -36,8 +36,8 @@ def test_soft_td_target_bootstraps_unless_terminated() -> None:
     th.testing.assert_close(y, th.tensor([[10.0, 20.0], [1.0, 2.0]]))
 
 
-def test_critic_input_layout() -> None:
-    model = MASAC("CnnPolicy", tiny_env(n_envs=1), **TINY_MASAC)
+def test_critic_input_layout(tiny_kwargs) -> None:
+    model = MASAC("CnnPolicy", tiny_env(n_envs=1), **tiny_kwargs(MASAC))
     critic = model.policy.critic
     features = th.arange(5 * 16, dtype=th.float32).reshape(1, 5 * 16)  # joint state: all agents' features
     actions = th.nn.functional.one_hot(th.tensor([[0, 1, 2, 0, 1]]), 3).float()
@@ -56,9 +56,9 @@ def test_critic_input_layout() -> None:
 
 
 @pytest.mark.parametrize("continuous", [False, True])
-def test_learn_discrete_and_continuous(continuous: bool) -> None:
+def test_learn_discrete_and_continuous(continuous: bool, tiny_kwargs) -> None:
     env = tiny_env(continuous=continuous)
-    model = MASAC("CnnPolicy", env, seed=0, **TINY_MASAC)
+    model = MASAC("CnnPolicy", env, seed=0, **tiny_kwargs(MASAC))
     model.learn(200)
     assert model._n_updates > 0
     actions, state = model.predict(env.reset(), deterministic=True)
@@ -68,10 +68,10 @@ def test_learn_discrete_and_continuous(continuous: bool) -> None:
         assert np.all(np.abs(actions) <= 1.0)
 
 
-def test_pursuit_grid_with_cnn_and_mlp_policies() -> None:
+def test_pursuit_grid_with_cnn_and_mlp_policies(tiny_kwargs) -> None:
     env = tiny_env("pursuit", n_envs=1, max_cycles=20)
     for policy in ("CnnPolicy", "MlpPolicy"):
-        model = MASAC(policy, env, **TINY_MASAC)
+        model = MASAC(policy, env, **tiny_kwargs(MASAC))
         model.learn(130)
         assert model.policy.encoder.__class__.__name__ == ("AgentGridCNN" if policy == "CnnPolicy" else "AgentMLPEncoder")
 
@@ -88,8 +88,8 @@ class _CountDones(BaseCallback):
         return True
 
 
-def test_episodes_are_counted_per_team(env) -> None:
-    model = MASAC("CnnPolicy", env, **TINY_MASAC)
+def test_episodes_are_counted_per_team(env, tiny_kwargs) -> None:
+    model = MASAC("CnnPolicy", env, **tiny_kwargs(MASAC))
     counter = _CountDones()
     model.learn(2 * 5 * 15 * 3, callback=counter)  # at least 3 episodes of both copies with max_cycles=15
     team_episodes = counter.agent_dones // 5
@@ -99,9 +99,9 @@ def test_episodes_are_counted_per_team(env) -> None:
     assert len(counter.lengths) == team_episodes
 
 
-def test_gradients_route_as_in_the_paper(env) -> None:
+def test_gradients_route_as_in_the_paper(env, tiny_kwargs) -> None:
     """Actor loss never touches encoder or critics; critic loss never touches actors."""
-    model = MASAC("CnnPolicy", env, **TINY_MASAC)
+    model = MASAC("CnnPolicy", env, **tiny_kwargs(MASAC))
     model.learn(100)
     policy = model.policy
 
@@ -124,31 +124,31 @@ def test_gradients_route_as_in_the_paper(env) -> None:
     assert changed(enc, policy.encoder) and changed(critic, policy.critic)
 
 
-def test_temperature_per_agent_moves_towards_target_entropy(env) -> None:
-    model = MASAC("CnnPolicy", env, ent_coef="auto_0.5", target_entropy=10.0, **TINY_MASAC)
+def test_temperature_per_agent_moves_towards_target_entropy(env, tiny_kwargs) -> None:
+    model = MASAC("CnnPolicy", env, ent_coef="auto_0.5", target_entropy=10.0, **tiny_kwargs(MASAC))
     assert model.log_ent_coef.shape == (5,)
     model.learn(150)
     # The target entropy exceeds log(3), so every agent's temperature must rise.
     assert bool((model.log_ent_coef.exp() > 0.5).all())
-    fixed = MASAC("CnnPolicy", env, ent_coef=0.2, **TINY_MASAC)
+    fixed = MASAC("CnnPolicy", env, ent_coef=0.2, **tiny_kwargs(MASAC))
     fixed.learn(100)
     th.testing.assert_close(fixed.log_ent_coef.exp(), th.full((5,), 0.2))
 
 
-def test_same_seed_same_parameters() -> None:
+def test_same_seed_same_parameters(tiny_kwargs) -> None:
     params = []
     for _ in range(2):
-        model = MASAC("CnnPolicy", tiny_env(seed=3), seed=3, **TINY_MASAC)
+        model = MASAC("CnnPolicy", tiny_env(seed=3), seed=3, **tiny_kwargs(MASAC))
         model.learn(150)
         params.append(th.cat([p.detach().flatten() for p in model.policy.parameters()]))
     assert th.equal(params[0], params[1])
-    other = MASAC("CnnPolicy", tiny_env(seed=4), seed=4, **TINY_MASAC)
+    other = MASAC("CnnPolicy", tiny_env(seed=4), seed=4, **tiny_kwargs(MASAC))
     other.learn(150)
     assert not th.equal(params[0], th.cat([p.detach().flatten() for p in other.policy.parameters()]))
 
 
-def test_logger_records_losses(env, tmp_path) -> None:
-    model = MASAC("CnnPolicy", env, **TINY_MASAC)
+def test_logger_records_losses(env, tmp_path, tiny_kwargs) -> None:
+    model = MASAC("CnnPolicy", env, **tiny_kwargs(MASAC))
     model.set_logger(configure(str(tmp_path), ["csv"]))
     model.learn(2 * 5 * 15 * 2, log_interval=1)
     progress = pd.read_csv(tmp_path / "progress.csv")
@@ -160,7 +160,7 @@ def test_logger_records_losses(env, tmp_path) -> None:
     assert len(lengths) > 0 and lengths.between(1, 15).all()
 
 
-def test_callbacks_progress_bar_checkpoint_eval_and_episode_log(env, tmp_path) -> None:
+def test_callbacks_progress_bar_checkpoint_eval_and_episode_log(env, tmp_path, tiny_kwargs) -> None:
     eval_env = tiny_env(n_envs=1, seed=9)
     callbacks = [
         CheckpointCallback(save_freq=20, save_path=str(tmp_path / "ckpt"), name_prefix="masac"),
@@ -170,7 +170,7 @@ def test_callbacks_progress_bar_checkpoint_eval_and_episode_log(env, tmp_path) -
         TeamEpisodeLogger(str(tmp_path / "episodes.csv")),
         StopTrainingOnTeamEpisodes(4),
     ]
-    model = MASAC("CnnPolicy", env, seed=0, **TINY_MASAC)
+    model = MASAC("CnnPolicy", env, seed=0, **tiny_kwargs(MASAC))
     model.learn(10_000, callback=callbacks, progress_bar=True)
     # Stopped by team episodes, not at 10_000 steps: 4, or 5 when both copies end on the step of the 4th.
     n_episodes = callbacks[-1].n_episodes
@@ -185,8 +185,8 @@ def test_callbacks_progress_bar_checkpoint_eval_and_episode_log(env, tmp_path) -
     assert log["episode"].tolist() == list(range(1, n_episodes + 1)) and log["steps"].between(1, 15).all()
 
 
-def test_nan_loss_raises_clear_error(env) -> None:
-    model = MASAC("CnnPolicy", env, **TINY_MASAC)
+def test_nan_loss_raises_clear_error(env, tiny_kwargs) -> None:
+    model = MASAC("CnnPolicy", env, **tiny_kwargs(MASAC))
     model.learn(100)
     model.replay_buffer.rewards[:] = np.nan
     with pytest.raises(FloatingPointError, match="critic_loss"):
@@ -200,8 +200,8 @@ class _Interrupt(BaseCallback):
         return True
 
 
-def test_keyboard_interrupt_leaves_a_savable_model(env, tmp_path) -> None:
-    model = MASAC("CnnPolicy", env, **TINY_MASAC)
+def test_keyboard_interrupt_leaves_a_savable_model(env, tmp_path, tiny_kwargs) -> None:
+    model = MASAC("CnnPolicy", env, **tiny_kwargs(MASAC))
     with pytest.raises(KeyboardInterrupt):
         model.learn(10_000, callback=_Interrupt(), progress_bar=True)
     assert model.num_timesteps == 60 * env.num_envs

@@ -9,14 +9,15 @@ from stable_baselines3.common.vec_env import DummyVecEnv
 from sb3_clwpo import CLWPO, MASAC, make_vec_env
 from sb3_clwpo.common.buffers import MultiAgentSequenceReplayBuffer
 from sb3_clwpo.common.off_policy import validate_seq_len
-from tests.conftest import TINY_CLWPO, TINY_MASAC, VectorTeamEnv, tiny_env
+from tests.conftest import VectorTeamEnv, tiny_env
 
-MODELS = [(MASAC, TINY_MASAC), (CLWPO, TINY_CLWPO)]
+MODELS = [MASAC, CLWPO]
 
 
-@pytest.mark.parametrize(("model_class", "kwargs"), MODELS)
+@pytest.mark.parametrize("model_class", MODELS)
 @pytest.mark.parametrize("continuous", [False, True])
-def test_save_load_same_actions_and_state(model_class, kwargs, continuous, tmp_path) -> None:
+def test_save_load_same_actions_and_state(model_class, continuous, tmp_path, tiny_kwargs) -> None:
+    kwargs = tiny_kwargs(model_class)
     env = tiny_env(continuous=continuous)
     model = model_class("CnnPolicy", env, seed=1, **kwargs)
     model.learn(150)
@@ -40,8 +41,9 @@ def test_save_load_same_actions_and_state(model_class, kwargs, continuous, tmp_p
     loaded.learn(50, reset_num_timesteps=False)
 
 
-@pytest.mark.parametrize(("model_class", "kwargs"), MODELS)
-def test_get_set_parameters_and_set_env(model_class, kwargs) -> None:
+@pytest.mark.parametrize("model_class", MODELS)
+def test_get_set_parameters_and_set_env(model_class, tiny_kwargs) -> None:
+    kwargs = tiny_kwargs(model_class)
     env = tiny_env()
     model = model_class("CnnPolicy", env, seed=1, **kwargs)
     other = model_class("CnnPolicy", env, seed=2, **kwargs)
@@ -54,8 +56,9 @@ def test_get_set_parameters_and_set_env(model_class, kwargs) -> None:
         model.set_env(tiny_env("pistonball_6"))
 
 
-@pytest.mark.parametrize(("model_class", "kwargs"), MODELS)
-def test_replay_buffer_save_load_and_resume(model_class, kwargs, tmp_path) -> None:
+@pytest.mark.parametrize("model_class", MODELS)
+def test_replay_buffer_save_load_and_resume(model_class, tmp_path, tiny_kwargs) -> None:
+    kwargs = tiny_kwargs(model_class)
     env = tiny_env()
     model = model_class("CnnPolicy", env, seed=1, **kwargs)
     model.learn(120)
@@ -71,8 +74,9 @@ def test_replay_buffer_save_load_and_resume(model_class, kwargs, tmp_path) -> No
     assert loaded.num_timesteps == steps + 60
 
 
-@pytest.mark.parametrize(("model_class", "kwargs"), MODELS)
-def test_load_errors(model_class, kwargs, tmp_path) -> None:
+@pytest.mark.parametrize("model_class", MODELS)
+def test_load_errors(model_class, tmp_path, tiny_kwargs) -> None:
+    kwargs = tiny_kwargs(model_class)
     env = tiny_env()
     model = model_class("CnnPolicy", env, **kwargs)
     model.save(tmp_path / "model")
@@ -96,8 +100,9 @@ def test_load_errors(model_class, kwargs, tmp_path) -> None:
         model_class.load(tmp_path / "model", env=tiny_env(image_size=40))
 
 
-@pytest.mark.parametrize(("model_class", "kwargs"), MODELS)
-def test_bad_envs_and_policies(model_class, kwargs) -> None:
+@pytest.mark.parametrize("model_class", MODELS)
+def test_bad_envs_and_policies(model_class, tiny_kwargs) -> None:
+    kwargs = tiny_kwargs(model_class)
     import gymnasium as gym
 
     with pytest.raises(TypeError, match="single-agent"):
@@ -132,8 +137,9 @@ def test_unsupported_action_space_is_refused_clearly() -> None:
         make_vec_env(_MultiDiscreteTeamEnv)
 
 
-@pytest.mark.parametrize(("model_class", "kwargs"), MODELS)
-def test_losses_reach_tensorboard(model_class, kwargs, tmp_path) -> None:
+@pytest.mark.parametrize("model_class", MODELS)
+def test_losses_reach_tensorboard(model_class, tmp_path, tiny_kwargs) -> None:
+    kwargs = tiny_kwargs(model_class)
     from stable_baselines3.common.logger import configure
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 

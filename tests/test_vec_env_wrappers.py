@@ -12,9 +12,9 @@ from sb3_clwpo import CLWPO, MASAC
 from sb3_clwpo.common.callbacks import TeamEpisodeLogger
 from sb3_clwpo.common.env_checker import check_multi_agent_env, multi_agent_layout
 from sb3_clwpo.common.evaluation import TeamEvalCallback, evaluate_team_policy
-from tests.conftest import TINY_CLWPO, TINY_MASAC, tiny_env
+from tests.conftest import tiny_env
 
-MODELS = [(MASAC, TINY_MASAC), (CLWPO, TINY_CLWPO)]
+MODELS = [MASAC, CLWPO]
 WRAPPERS: dict[str, Callable[[VecEnv], VecEnv]] = {
     "VecNormalize": lambda env: VecNormalize(env, norm_obs=False),
     "VecMonitor": VecMonitor,
@@ -25,9 +25,10 @@ WRAPPERS: dict[str, Callable[[VecEnv], VecEnv]] = {
 STEPS = 450
 
 
-@pytest.mark.parametrize(("model_class", "kwargs"), MODELS)
+@pytest.mark.parametrize("model_class", MODELS)
 @pytest.mark.parametrize("wrapper", list(WRAPPERS))
-def test_learn_and_predict_through_sb3_wrappers(model_class: Any, kwargs: dict, wrapper: str, tmp_path) -> None:
+def test_learn_and_predict_through_sb3_wrappers(model_class: Any, wrapper: str, tmp_path, tiny_kwargs) -> None:
+    kwargs = tiny_kwargs(model_class)
     env = WRAPPERS[wrapper](tiny_env())
     model = model_class("CnnPolicy", env, seed=0, **kwargs)
     assert model.env_layout.observation_space == env.observation_space  # e.g. VecFrameStack's channels
@@ -59,8 +60,9 @@ def test_vec_monitor_records_every_agent_and_the_team_record_survives() -> None:
     assert infos[0]["team_episode"]["l"] == 15
 
 
-@pytest.mark.parametrize(("model_class", "kwargs"), MODELS)
-def test_vec_normalize_saved_and_loaded_beside_the_model(model_class: Any, kwargs: dict, tmp_path) -> None:
+@pytest.mark.parametrize("model_class", MODELS)
+def test_vec_normalize_saved_and_loaded_beside_the_model(model_class: Any, tmp_path, tiny_kwargs) -> None:
+    kwargs = tiny_kwargs(model_class)
     env = VecNormalize(tiny_env(), norm_obs=False, gamma=0.99)
     model = model_class("CnnPolicy", env, seed=0, **kwargs)
     model.learn(300)
@@ -83,16 +85,16 @@ def test_vec_normalize_saved_and_loaded_beside_the_model(model_class: Any, kwarg
     assert np.isfinite(sampled).all()
 
 
-def test_team_eval_callback_syncs_vec_normalize(tmp_path) -> None:
+def test_team_eval_callback_syncs_vec_normalize(tmp_path, tiny_kwargs) -> None:
     env = VecNormalize(tiny_env(), norm_obs=False)
     eval_env = VecNormalize(tiny_env(seed=1), norm_obs=False, training=False)
     # 300 agent-steps are 30 calls of the callback (10 flat envs): evaluations at 10, 20 and 30.
     callback = TeamEvalCallback(eval_env, n_eval_episodes=2, eval_freq=10, log_path=str(tmp_path / "evaluations"))
-    MASAC("CnnPolicy", env, seed=0, **TINY_MASAC).learn(300, callback=callback)
+    MASAC("CnnPolicy", env, seed=0, **tiny_kwargs(MASAC)).learn(300, callback=callback)
     assert len(callback.evaluations_results) == 3
     np.testing.assert_allclose(eval_env.ret_rms.var, env.ret_rms.var)
     with pytest.raises(AssertionError, match="not being wrapped the same way"):
-        MASAC("CnnPolicy", VecNormalize(tiny_env(), norm_obs=False), seed=0, **TINY_MASAC).learn(
+        MASAC("CnnPolicy", VecNormalize(tiny_env(), norm_obs=False), seed=0, **tiny_kwargs(MASAC)).learn(
             100, callback=TeamEvalCallback(tiny_env(seed=1), n_eval_episodes=1, eval_freq=5)
         )
 
@@ -106,13 +108,13 @@ def test_layout_reads_through_wrappers() -> None:
     assert layout.observation_space.shape == (3 * inner.observation_space.shape[0], *inner.observation_space.shape[1:])
 
 
-def test_vec_normalize_of_pixel_observations_is_refused() -> None:
+def test_vec_normalize_of_pixel_observations_is_refused(tiny_kwargs) -> None:
     with pytest.raises(ValueError, match=r"VecNormalize\(env, norm_obs=False\)"):
-        MASAC("CnnPolicy", VecNormalize(tiny_env()), **TINY_MASAC)
+        MASAC("CnnPolicy", VecNormalize(tiny_env()), **tiny_kwargs(MASAC))
 
 
-def test_a_model_refuses_a_wrapped_env_of_another_layout(tmp_path) -> None:
-    model = MASAC("CnnPolicy", tiny_env(), seed=0, **TINY_MASAC)
+def test_a_model_refuses_a_wrapped_env_of_another_layout(tmp_path, tiny_kwargs) -> None:
+    model = MASAC("CnnPolicy", tiny_env(), seed=0, **tiny_kwargs(MASAC))
     with pytest.raises(ValueError, match="observation_space"):
         model.set_env(VecFrameStack(tiny_env(), n_stack=2))
     model.set_env(VecMonitor(tiny_env()))  # same layout: accepted
@@ -130,8 +132,9 @@ def test_vec_monitor_on_worker_processes() -> None:
         env.close()
 
 
-@pytest.mark.parametrize(("model_class", "kwargs"), MODELS)
-def test_vec_video_recorder_records_training(model_class: Any, kwargs: dict, tmp_path) -> None:
+@pytest.mark.parametrize("model_class", MODELS)
+def test_vec_video_recorder_records_training(model_class: Any, tmp_path, tiny_kwargs) -> None:
+    kwargs = tiny_kwargs(model_class)
     from stable_baselines3.common.vec_env import VecVideoRecorder
 
     # pistonball renders rgb_array frames (its registry entry sets the render mode); record the first 20 steps.
