@@ -119,11 +119,11 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
         assert self.env_layout is not None, "The model has no env layout (load it with an env or from a file)."
         return self.env_layout.n_agents
 
-    def _check_layout(self, env: VecEnv) -> None:
-        """Refuse an env of another task: same spaces are not enough (pistonball_5 and _6 share them)."""
+    def _check_layout(self, env: VecEnv) -> MultiAgentLayout:
+        """``env``'s layout; an env of another task is refused (same spaces are not enough: pistonball_5 and _6 share them)."""
         saved, new = self.env_layout, multi_agent_layout(env)
         if saved is None:
-            return
+            return new
         for field in ("task", "n_agents", "agent_ids", "observation_space", "action_space"):
             if getattr(saved, field) != getattr(new, field):
                 raise ValueError(
@@ -131,11 +131,11 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
                     f"{getattr(saved, field)!r} (task {saved.task!r}). Pass an env built with "
                     f"`make_vec_env({saved.task!r}, ...)` with the same image size, frame stack and action type."
                 )
+        return new
 
     def _setup_model(self) -> None:
         if self.env is not None:
-            self._check_layout(self.env)
-            self.env_layout = multi_agent_layout(self.env)
+            self.env_layout = self._check_layout(self.env)
         if self.env_layout is None:
             raise ValueError("A multi-agent algorithm needs an env (or a saved layout) to build its networks.")
         self.replay_buffer_kwargs["n_agents"] = self.env_layout.n_agents
@@ -145,10 +145,9 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
         super()._setup_model()
 
     def set_env(self, env: GymEnv, force_reset: bool = True) -> None:
-        check_multi_agent_env(env)
-        self._check_layout(env)  # type: ignore[arg-type]
+        layout = self._check_layout(env)  # type: ignore[arg-type]
         super().set_env(env, force_reset=force_reset)
-        self.env_layout = multi_agent_layout(env)  # type: ignore[arg-type]
+        self.env_layout = layout
         self._last_state = None
 
     @classmethod

@@ -173,9 +173,13 @@ class MultiAgentVecEnv(VecEnv):
     # --- SB3's VecEnv contract on the per-copy envs ------------------------------------------------------
     # Flat index i belongs to copy i // n_agents; the agents of one copy share one PettingZoo ParallelEnv, so
     # these reach that env (once per distinct copy for set_attr and env_method, one result per index).
+    def _local_copies(self) -> list[Any] | None:
+        """SuperSuit's per-copy envs when they run in this process (``num_cpus`` 0 or 1), else None."""
+        return getattr(self.venv, "vec_envs", None)
+
     def _copy_envs(self, indices: VecEnvIndices) -> tuple[list[int], dict[int, Any]]:
         """The copy of each requested flat index, and each of those copies' PettingZoo ``ParallelEnv``."""
-        vec_envs = getattr(self.venv, "vec_envs", None)
+        vec_envs = self._local_copies()
         if vec_envs is None:
             raise NotImplementedError(
                 "get_attr, set_attr, env_method and env_is_wrapped reach the per-copy envs only when they run in this "
@@ -189,7 +193,7 @@ class MultiAgentVecEnv(VecEnv):
         ``attr_name`` of the PettingZoo env behind each flat index (SB3's ``indices``: None, an int or a list),
         from the outermost object of its wrapper chain that has it (as gymnasium's ``get_wrapper_attr``).
         """
-        if attr_name == "render_mode" and getattr(self.venv, "vec_envs", None) is None:
+        if attr_name == "render_mode" and self._local_copies() is None:
             # SB3's VecEnv.__init__ asks for it; worker-process copies share the render mode the wrapper read.
             return [self.render_mode for _ in self._get_indices(indices)]
         copies, envs = self._copy_envs(indices)
@@ -213,7 +217,7 @@ class MultiAgentVecEnv(VecEnv):
 
     def env_is_wrapped(self, wrapper_class: type[gym.Wrapper], indices: VecEnvIndices = None) -> list[bool]:
         """Whether the PettingZoo env behind each flat index has ``wrapper_class`` anywhere in its wrapper chain."""
-        if issubclass(wrapper_class, gym.Wrapper) and getattr(self.venv, "vec_envs", None) is None:
+        if issubclass(wrapper_class, gym.Wrapper) and self._local_copies() is None:
             # A gymnasium wrapper (e.g. SB3's Monitor, which VecMonitor asks about) cannot wrap a PettingZoo env, so
             # the answer is known without reaching the worker processes.
             return [False for _ in self._get_indices(indices)]
