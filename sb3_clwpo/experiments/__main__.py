@@ -1,5 +1,5 @@
 """
-Command line of the experiments: ``python -m sb3_clwpo.experiments {train,sweep,table,plot,probe} ...``.
+Command line of the experiments: ``python -m sb3_clwpo.experiments {train,sweep,table,plot,probe,attention,actions,video}``.
 
     python -m sb3_clwpo.experiments train --algo clwpo --task pistonball_5 --seed 0 --episodes 1000
     python -m sb3_clwpo.experiments train --algo masac --task pistonball_5 --hyperparams learning_starts:2000 n_envs:2
@@ -7,6 +7,9 @@ Command line of the experiments: ``python -m sb3_clwpo.experiments {train,sweep,
     python -m sb3_clwpo.experiments table --log-folder logs/cpu --at 100,300
     python -m sb3_clwpo.experiments plot --log-folder logs/cpu
     python -m sb3_clwpo.experiments probe logs/cpu/clwpo/cooperative_pong/seed_0 --json probe.json
+    python -m sb3_clwpo.experiments attention logs/cpu/clwpo/pistonball_5/seed_0 --out figures --step 20
+    python -m sb3_clwpo.experiments actions logs/cpu/clwpo/cooperative_pong/seed_0 --out figures --frames 8
+    python -m sb3_clwpo.experiments video logs/cpu/clwpo/pistonball_5/seed_0 --out videos --format gif
 
 Each subcommand imports what it needs when it runs, so ``--help`` stays fast.
 """
@@ -14,9 +17,13 @@ Each subcommand imports what it needs when it runs, so ``--help`` stays fast.
 import argparse
 import sys
 from collections.abc import Sequence
+from typing import Any
 
 from sb3_clwpo.experiments.paper import TARGET_WINDOW
 from sb3_clwpo.experiments.registry import ALGOS
+
+# probe's default seed (probe.DEFAULT_SEED), without importing probe (torch) for --help.
+DEFAULT_FIGURE_SEED = 123
 
 
 def parse_marks(text: str) -> list[int]:
@@ -91,6 +98,37 @@ def _probe(args: argparse.Namespace) -> int:
     return 0
 
 
+def _attention(args: argparse.Namespace) -> int:
+    from sb3_clwpo.experiments.attention import make_attention
+
+    print(make_attention(args.run_folder, args.out, args.step, args.seed, args.device))
+    return 0
+
+
+def _actions(args: argparse.Namespace) -> int:
+    from sb3_clwpo.experiments.action_strip import make_action_strip
+
+    print(make_action_strip(args.run_folder, args.out, args.frames, args.seed, args.device))
+    return 0
+
+
+def _video(args: argparse.Namespace) -> int:
+    from sb3_clwpo.experiments.video import make_video
+
+    print(make_video(args.run_folder, args.out, args.format, args.max_steps, args.fps, args.seed, args.device))
+    return 0
+
+
+def _figure_parser(commands: Any, name: str, help_text: str, output: str) -> argparse.ArgumentParser:
+    """A subcommand on a finished run folder that plays one deterministic evaluation episode and writes ``output``."""
+    parser = commands.add_parser(name, help=help_text)
+    parser.add_argument("run_folder", metavar="RUN_FOLDER", help="<log-folder>/<algo>/<task>/seed_<n>/ of a finished run")
+    parser.add_argument("--out", help=f"folder of {output} (default: RUN_FOLDER)")
+    parser.add_argument("--seed", type=int, default=DEFAULT_FIGURE_SEED, help="seed of the evaluation episode")
+    parser.add_argument("--device", default="cpu", help="torch device of the model")
+    return parser
+
+
 def make_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="python -m sb3_clwpo.experiments", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -158,6 +196,41 @@ def make_parser() -> argparse.ArgumentParser:
     probe.add_argument("--out", help="also write the report to this file")
     probe.add_argument("--json", help="write the numbers as JSON to this file")
     probe.set_defaults(handler=_probe)
+
+    attention = _figure_parser(
+        commands,
+        "attention",
+        "Fig. 3: activation-based attention maps of every conv layer of each agent's encoder (CLWPO, MASAC, PPO)",
+        "attention_<algo>_<task>_seed_<n>.png",
+    )
+    attention.add_argument("--step", type=int, default=20, help="team step of the episode whose observations are shown")
+    attention.set_defaults(handler=_attention)
+
+    actions = _figure_parser(
+        commands,
+        "actions",
+        "Fig. 4: frames of the moments that decide an episode (pong: paddle hits; pistonball: largest rewards), "
+        "with every agent's action",
+        "actions_<algo>_<task>_seed_<n>.png",
+    )
+    actions.add_argument("--frames", type=int, default=8, help="panels of the strip")
+    actions.set_defaults(handler=_actions)
+
+    video = _figure_parser(
+        commands,
+        "video",
+        "one evaluation episode as a GIF or MP4 with the running team return",
+        "<algo>_<task>_seed_<n>.<format>",
+    )
+    video.add_argument(
+        "--format",
+        choices=["gif", "mp4"],
+        default="gif",
+        help='gif (imageio + pillow) or mp4 (needs pip install "imageio[ffmpeg]")',
+    )
+    video.add_argument("--max-steps", type=int, help="stop after this many team steps (default: the whole episode)")
+    video.add_argument("--fps", type=float, default=15, help="frames per second")
+    video.set_defaults(handler=_video)
     return parser
 
 
