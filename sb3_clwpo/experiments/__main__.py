@@ -4,6 +4,7 @@ Command line of the experiments: ``python -m sb3_clwpo.experiments {train,sweep,
     python -m sb3_clwpo.experiments train --algo clwpo --task pistonball_5 --seed 0 --episodes 1000
     python -m sb3_clwpo.experiments train --algo masac --task pistonball_5 --hyperparams learning_starts:2000 n_envs:2
     python -m sb3_clwpo.experiments sweep cpu --log-folder logs/cpu
+    python -m sb3_clwpo.experiments sweep cpu --backend ray --address auto --log-folder /shared/logs/cpu
     python -m sb3_clwpo.experiments table --log-folder logs/cpu --at 100,300
     python -m sb3_clwpo.experiments plot --log-folder logs/cpu
     python -m sb3_clwpo.experiments probe logs/cpu/clwpo/cooperative_pong/seed_0 --json probe.json
@@ -49,6 +50,17 @@ def parse_target(text: str) -> tuple[str, float]:
         raise argparse.ArgumentTypeError(f"target {text!r} is not of the form task:steps") from None
 
 
+def positive_int(text: str) -> int:
+    """An argument that must be an int >= 1."""
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {text!r}")
+    return value
+
+
 def _train(args: argparse.Namespace) -> int:
     from sb3_clwpo.experiments.train import train
 
@@ -67,9 +79,13 @@ def _train(args: argparse.Namespace) -> int:
 
 
 def _sweep(args: argparse.Namespace) -> int:
-    from sb3_clwpo.experiments.sweep import LocalBackend, load_sweep, run_sweep
+    from sb3_clwpo.experiments.sweep import load_sweep, make_backend, run_sweep
 
-    results = run_sweep(load_sweep(args.sweep), args.log_folder, LocalBackend(args.jobs), dry_run=args.dry_run)
+    try:
+        backend = make_backend(args.backend, args.jobs, args.address, args.cpus_per_job)
+    except ImportError as error:  # the ray extra is not installed
+        raise SystemExit(f"error: {error}") from None
+    results = run_sweep(load_sweep(args.sweep), args.log_folder, backend, dry_run=args.dry_run)
     return int(any(result.returncode != 0 for result in results))
 
 
@@ -158,8 +174,24 @@ def make_parser() -> argparse.ArgumentParser:
     sweep = commands.add_parser("sweep", help="run algorithms x tasks x seeds from a sweep file; finished runs are skipped")
     sweep.add_argument("sweep", help="a protocol name (paper, cpu) or the path of a sweep file")
     sweep.add_argument("--log-folder", default="logs")
-    sweep.add_argument("--jobs", type=int, default=1, help="runs at once on this machine")
+    sweep.add_argument("--jobs", type=int, help="runs at once on this machine (local backend; default 1)")
     sweep.add_argument("--dry-run", action="store_true", help="print the commands that would run")
+    sweep.add_argument(
+        "--backend",
+        choices=["local", "ray"],
+        default="local",
+        help='local: train subprocesses on this machine; ray: Ray tasks on a cluster (pip install "sb3_clwpo[ray]"; '
+        "the log folder must then be on a filesystem every node shares)",
+    )
+    sweep.add_argument(
+        "--address", help="Ray cluster address (ray backend): auto, HOST:6379 or ray://HOST:10001 (default: a local Ray)"
+    )
+    sweep.add_argument(
+        "--cpus-per-job",
+        type=positive_int,
+        metavar="N",
+        help="CPUs Ray reserves for each run (ray backend; default: the run's env num_cpus, at least 1)",
+    )
     sweep.set_defaults(handler=_sweep)
 
     table = commands.add_parser("table", help="Table 1, IQM and time-to-target from run folders (Markdown and CSV)")

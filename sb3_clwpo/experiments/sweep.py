@@ -18,7 +18,8 @@ and ``train`` deletes a folder left by a run that was cut off and starts it from
 
 Backends implement ``Backend.run(jobs, log_folder)``. ``LocalBackend`` runs ``train`` subprocesses on
 this machine, one at a time by default (the 2-core machines cannot run two trainings without slowing
-both); a cluster backend would submit the same commands (``Job.command``) to a scheduler.
+both); ``ray_backend.RayBackend`` runs the same commands (``Job.command``) as Ray tasks on a cluster.
+``make_backend`` builds either from the ``sweep`` command line's settings.
 """
 
 import os
@@ -124,6 +125,37 @@ class LocalBackend:
                 process.wait()
             raise
         return results
+
+
+BACKENDS = ("local", "ray")
+
+
+def make_backend(
+    name: str = "local", jobs: int | None = None, address: str | None = None, cpus_per_job: int | None = None
+) -> Backend:
+    """
+    The backend of ``sweep --backend NAME``, checking that the other settings belong to it.
+
+    :param name: ``local`` (``LocalBackend``) or ``ray`` (``RayBackend``, needs ``pip install "sb3_clwpo[ray]"``)
+    :param jobs: Runs at once on this machine (local only; default 1)
+    :param address: Address of the Ray cluster (ray only; default: a local Ray instance)
+    :param cpus_per_job: CPUs Ray reserves for each job (ray only; default: the job's env ``num_cpus``, at least 1)
+    """
+    if name == "local":
+        for flag, value in (("--address", address), ("--cpus-per-job", cpus_per_job)):
+            if value is not None:
+                raise ValueError(f"{flag} is a setting of the ray backend: add --backend ray, or leave {flag} out.")
+        return LocalBackend(1 if jobs is None else jobs)
+    if name == "ray":
+        if jobs is not None:
+            raise ValueError(
+                "--jobs is a setting of the local backend: with --backend ray the cluster's CPUs and --cpus-per-job "
+                "decide how many runs go at once; leave --jobs out."
+            )
+        from sb3_clwpo.experiments.ray_backend import RayBackend
+
+        return RayBackend(address=address, cpus_per_job=cpus_per_job)
+    raise ValueError(f"Unknown backend {name!r}; choose one of {', '.join(BACKENDS)}.")
 
 
 def find_sweep_file(name: str | Path) -> Path:
