@@ -276,11 +276,11 @@ def test_one_representation_pass_per_update(trained: CLWPO) -> None:
 
 
 def test_model_free_steps_repeat_only_the_model_free_side(trained: CLWPO) -> None:
-    """With model_free_steps=3 one update takes 3 critic and temperature steps and 1 of everything else."""
+    """With model_free_steps=3 one update takes 3 critic and actor steps and 1 of everything else."""
     trained.model_free_steps = 3
     policy = trained.policy
     optimizers = {
-        "critic": policy.critic_optimizer, "temperature": trained.ent_coef_optimizer,
+        "critic": policy.critic_optimizer, "actor": policy.actor_optimizer, "temperature": trained.ent_coef_optimizer,
         "world": policy.world_model_optimizer, "values": policy.value_optimizer, "mates": policy.teammate_optimizer,
     }  # fmt: skip
 
@@ -296,7 +296,7 @@ def test_model_free_steps_repeat_only_the_model_free_side(trained: CLWPO) -> Non
         handle.remove()
         trained.model_free_steps = 1
     moved = {name: steps()[name] - before[name] for name in optimizers}
-    assert moved == {"critic": 3, "temperature": 3, "world": 1, "values": 1, "mates": 1}
+    assert moved == {"critic": 3, "actor": 3, "temperature": 1, "world": 1, "values": 1, "mates": 1}
     assert len(calls) == 1  # still one representation pass
 
 

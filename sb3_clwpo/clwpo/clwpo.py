@@ -112,9 +112,9 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
         CVB-only representation
     :param n_steps: Rewards summed in the critics' TD target before it bootstraps (``common/n_step.py``), within
         the sampled window and the episode; 1: Eq. 4's one-step target
-    :param model_free_steps: Critic, MASAC-actor and temperature steps per update, on the same detached features:
-        the first is the update's own, the others follow it (the world model, teammate models, imagination and
-        values step once)
+    :param model_free_steps: Critic and MASAC-actor steps per update, on the same detached features: the first is
+        the update's own, the others follow it (the world model, teammate models, imagination, values and
+        temperatures step once)
     :param ent_coef: ``"auto"`` (learned from 1), ``"auto_<init>"`` or a fixed float: per-agent temperatures
         (Eq. 5). The default starts them at 0.1: CLWPO updates once per ``train_freq`` env steps and Adam moves
         ``log alpha`` by about the learning rate per update, so from 1 the policies would stay near uniform
@@ -417,16 +417,16 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
         value_loss = imagination_value_loss(policy, imagination)
         self._step(policy.value_optimizer, value_loss, "train/value_loss")
         self._temperature_step(entropy)
-        # 7'. The further model-free steps on the same features (model_free_steps > 1).
+        # 6'. The further critic and actor steps on the same features (model_free_steps > 1).
         for _ in range(self.model_free_steps - 1):
             polyak_update(self.critic.parameters(), self.critic_target.parameters(), self.tau)
             ent_coef = self.log_ent_coef.detach().exp()
             loss, _ = self._critic_loss(data, state, next_state, features_next, actions, valid, ent_coef)
             self._step(policy.critic_optimizer, loss, "train/critic_loss")
-            loss, entropy = self._masac_actor_loss(features_t, state, actions, valid, ent_coef)
+            # The temperatures step once per update: their learning rate is set for that rate (screens 16-17).
             if self.model_free_weight > 0:
+                loss, _ = self._masac_actor_loss(features_t, state, actions, valid, ent_coef)
                 self._step(policy.actor_optimizer, self.model_free_weight * loss, "train/masac_actor_loss")
-            self._temperature_step(entropy)
 
         logs.update(
             {
