@@ -275,31 +275,6 @@ def test_one_representation_pass_per_update(trained: CLWPO) -> None:
     assert len(calls) == 2
 
 
-def test_model_free_steps_repeat_only_the_model_free_side(trained: CLWPO) -> None:
-    """With model_free_steps=3 one update takes 3 critic and actor steps and 1 of everything else."""
-    trained.model_free_steps = 3
-    policy = trained.policy
-    optimizers = {
-        "critic": policy.critic_optimizer, "actor": policy.actor_optimizer, "temperature": trained.ent_coef_optimizer,
-        "world": policy.world_model_optimizer, "values": policy.value_optimizer, "mates": policy.teammate_optimizer,
-    }  # fmt: skip
-
-    def steps() -> dict[str, int]:
-        return {name: int(next(iter(opt.state.values()))["step"]) for name, opt in optimizers.items()}  # type: ignore[union-attr]
-
-    calls = []
-    before = steps()
-    handle = policy.representation.encoder.register_forward_hook(lambda *args: calls.append(1))
-    try:
-        trained.train(gradient_steps=1, batch_size=4)
-    finally:
-        handle.remove()
-        trained.model_free_steps = 1
-    moved = {name: steps()[name] - before[name] for name in optimizers}
-    assert moved == {"critic": 3, "actor": 3, "temperature": 1, "world": 1, "values": 1, "mates": 1}
-    assert len(calls) == 1  # still one representation pass
-
-
 def test_n_steps_change_the_critic_target(trained: CLWPO) -> None:
     """The critic loss on the same batch differs between n_steps 1 and 3 and equals Eq. 4's at 1."""
     data = trained.replay_buffer.sample(4, seq_len=trained.seq_len)
@@ -425,9 +400,8 @@ def test_bad_arguments() -> None:
         CLWPO("CnnPolicy", env, kl_balance=1.5)
     with pytest.raises(ValueError, match="contrastive_temperature"):
         CLWPO("CnnPolicy", env, contrastive_temperature=0.0)
-    for name in ("n_steps", "model_free_steps"):
-        with pytest.raises(ValueError, match=f"{name} must be an int >= 1"):
-            CLWPO("CnnPolicy", env, **{name: 0})
+    with pytest.raises(ValueError, match="n_steps must be an int >= 1"):
+        CLWPO("CnnPolicy", env, n_steps=0)
     # The algorithm's own arguments are not silently overridden by the same setting in policy_kwargs.
     with pytest.raises(ValueError, match=r"contrastive=\.\.\. to CLWPO itself"):
         CLWPO("CnnPolicy", env, contrastive=True, policy_kwargs={"contrastive": False})

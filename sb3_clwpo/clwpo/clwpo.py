@@ -112,9 +112,6 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
         CVB-only representation
     :param n_steps: Rewards summed in the critics' TD target before it bootstraps (``common/n_step.py``), within
         the sampled window and the episode; 1: Eq. 4's one-step target
-    :param model_free_steps: Critic and MASAC-actor steps per update, on the same detached features: the first is
-        the update's own, the others follow it (the world model, teammate models, imagination, values and
-        temperatures step once)
     :param ent_coef: ``"auto"`` (learned from 1), ``"auto_<init>"`` or a fixed float: per-agent temperatures
         (Eq. 5). The default starts them at 0.1: CLWPO updates once per ``train_freq`` env steps and Adam moves
         ``log alpha`` by about the learning rate per update, so from 1 the policies would stay near uniform
@@ -173,7 +170,6 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
         error_decay: float = 0.99,
         critic_representation_weight: float = 1.0,
         n_steps: int = 1,
-        model_free_steps: int = 1,
         ent_coef: str | float = "auto_0.1",
         ent_coef_learning_rate: float | None = 3e-3,
         target_entropy: str | float = "auto",
@@ -200,9 +196,8 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
             "critic_representation_weight", critic_representation_weight, " (0: the paper's CVB-only representation)"
         )
         _check_weight("variance_weight", variance_weight, " (0: Eq. 7 alone)")
-        for name, steps in (("n_steps", n_steps), ("model_free_steps", model_free_steps)):
-            if not isinstance(steps, int | np.integer) or steps < 1:
-                raise ValueError(f"{name} must be an int >= 1 (1: the paper's update), got {steps!r}.")
+        if not isinstance(n_steps, int | np.integer) or n_steps < 1:
+            raise ValueError(f"n_steps must be an int >= 1 (1: Eq. 4's one-step target), got {n_steps!r}.")
         if not 0.0 <= kl_balance <= 1.0:
             raise ValueError(f"kl_balance must be in [0, 1] (0.8: DreamerV2's), got {kl_balance!r}.")
         if not (isinstance(contrastive_temperature, int | float) and contrastive_temperature > 0):
@@ -244,7 +239,7 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
         self.critic_representation_weight = float(critic_representation_weight)
         self.kl_balance, self.contrastive_temperature = float(kl_balance), float(contrastive_temperature)
         self.variance_weight = float(variance_weight)
-        self.n_steps, self.model_free_steps = int(n_steps), int(model_free_steps)
+        self.n_steps = int(n_steps)
         if ent_coef_learning_rate is not None:
             _check_weight("ent_coef_learning_rate", ent_coef_learning_rate, " (None: learning_rate)")
         self.ent_coef, self.target_entropy, self.ent_coef_learning_rate = ent_coef, target_entropy, ent_coef_learning_rate
@@ -417,16 +412,6 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
         value_loss = imagination_value_loss(policy, imagination)
         self._step(policy.value_optimizer, value_loss, "train/value_loss")
         self._temperature_step(entropy)
-        # 6'. The further critic and actor steps on the same features (model_free_steps > 1).
-        for _ in range(self.model_free_steps - 1):
-            polyak_update(self.critic.parameters(), self.critic_target.parameters(), self.tau)
-            ent_coef = self.log_ent_coef.detach().exp()
-            loss, _ = self._critic_loss(data, state, next_state, features_next, actions, valid, ent_coef)
-            self._step(policy.critic_optimizer, loss, "train/critic_loss")
-            # The temperatures step once per update: their learning rate is set for that rate (screens 16-17).
-            if self.model_free_weight > 0:
-                loss, _ = self._masac_actor_loss(features_t, state, actions, valid, ent_coef)
-                self._step(policy.actor_optimizer, self.model_free_weight * loss, "train/masac_actor_loss")
 
         logs.update(
             {
