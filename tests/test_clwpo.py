@@ -11,7 +11,6 @@ from sb3_clwpo.clwpo.latent_world_loss import cvb_loss
 from sb3_clwpo.clwpo.teammate_models import teammate_loss
 from sb3_clwpo.clwpo.world_model import symexp, symlog
 from sb3_clwpo.common.evaluation import evaluate_team_policy
-from sb3_clwpo.common.soft_actor_critic import soft_critic_loss
 from sb3_clwpo.common.type_aliases import MultiAgentSequenceSamples
 from tests.conftest import TINY_CLWPO, VectorTeamEnv, tiny_env
 
@@ -275,35 +274,6 @@ def test_one_representation_pass_per_update(trained: CLWPO) -> None:
     assert len(calls) == 2
 
 
-def test_n_steps_change_the_critic_target(trained: CLWPO) -> None:
-    """The critic loss on the same batch differs between n_steps 1 and 3 and equals Eq. 4's at 1."""
-    data = trained.replay_buffer.sample(4, seq_len=trained.seq_len)
-    losses = {}
-    for n_steps in (1, 3):
-        trained.n_steps = n_steps
-        th.manual_seed(0)
-        with th.no_grad():
-            posterior, _ = trained.posterior(data)
-            features = trained.policy.representation.features(posterior.hidden, posterior.local_mean, posterior.embed)
-            feats_t, feats_next = features[:, :-1].flatten(0, 1), features[:, 1:].flatten(0, 1)
-            valid = (1.0 - data.is_first[:, 1:]).flatten().unsqueeze(-1) * data.active[:, :-1].flatten(0, 1)
-            ent_coef = trained.log_ent_coef.exp()
-            args = (feats_t.flatten(-2), feats_next.flatten(-2), feats_next, data.actions[:, 1:].flatten(0, 1), valid)
-            th.manual_seed(1)  # the teammates' sampled next actions
-            losses[n_steps] = float(trained._critic_loss(data, *args, ent_coef)[0])
-            if n_steps == 1:
-                th.manual_seed(1)
-                sample = trained.policy.act(feats_next)
-                one_step = soft_critic_loss(
-                    trained.policy.head, trained.policy.q_values, trained.policy.target_q_values, args[0], args[1],
-                    args[3], data.rewards[:, 1:].flatten(0, 1), data.terminated[:, 1:].flatten(), valid, sample,
-                    ent_coef, trained.gamma,
-                )[0]  # fmt: skip
-                assert losses[1] == pytest.approx(float(one_step), rel=1e-4)
-    trained.n_steps = 1
-    assert losses[1] != pytest.approx(losses[3], rel=1e-3)
-
-
 def test_rollout_lengths_fixed_and_adaptive() -> None:
     fixed = tiny_model(rollout_length="fixed", rollout_k=3)
     fixed.learn(200)
@@ -400,8 +370,6 @@ def test_bad_arguments() -> None:
         CLWPO("CnnPolicy", env, kl_balance=1.5)
     with pytest.raises(ValueError, match="contrastive_temperature"):
         CLWPO("CnnPolicy", env, contrastive_temperature=0.0)
-    with pytest.raises(ValueError, match="n_steps must be an int >= 1"):
-        CLWPO("CnnPolicy", env, n_steps=0)
     # The algorithm's own arguments are not silently overridden by the same setting in policy_kwargs.
     with pytest.raises(ValueError, match=r"contrastive=\.\.\. to CLWPO itself"):
         CLWPO("CnnPolicy", env, contrastive=True, policy_kwargs={"contrastive": False})

@@ -24,14 +24,12 @@ from sb3_clwpo.clwpo.policies import CLWPOPolicy, CnnPolicy, MlpPolicy
 from sb3_clwpo.clwpo.return_normalization import ReturnNormalizer
 from sb3_clwpo.clwpo.teammate_models import teammate_errors, teammate_loss
 from sb3_clwpo.clwpo.world_model import Posterior
-from sb3_clwpo.common.n_step import n_step_td_target
 from sb3_clwpo.common.off_policy import MultiAgentOffPolicyAlgorithm
 from sb3_clwpo.common.soft_actor_critic import (
     make_temperatures,
     resolve_target_entropy,
     soft_actor_loss,
-    soft_next_value,
-    soft_q_regression,
+    soft_critic_loss,
     temperature_loss,
 )
 from sb3_clwpo.common.type_aliases import MultiAgentSequenceSamples
@@ -110,8 +108,6 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
         read (as SAC-AE and DrQ train their encoders, and as MASAC's encoder learns here), so that the
         features keep what the values depend on; the actors still read detached features. 0 gives the paper's
         CVB-only representation
-    :param n_steps: Rewards summed in the critics' TD target before it bootstraps (``common/n_step.py``), within
-        the sampled window and the episode; 1: Eq. 4's one-step target
     :param ent_coef: ``"auto"`` (learned from 1), ``"auto_<init>"`` or a fixed float: per-agent temperatures
         (Eq. 5). The default starts them at 0.1: CLWPO updates once per ``train_freq`` env steps and Adam moves
         ``log alpha`` by about the learning rate per update, so from 1 the policies would stay near uniform
@@ -169,7 +165,6 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
         variance_weight: float = 1.0,
         error_decay: float = 0.99,
         critic_representation_weight: float = 1.0,
-        n_steps: int = 1,
         ent_coef: str | float = "auto_0.1",
         ent_coef_learning_rate: float | None = 3e-3,
         target_entropy: str | float = "auto",
@@ -196,8 +191,6 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
             "critic_representation_weight", critic_representation_weight, " (0: the paper's CVB-only representation)"
         )
         _check_weight("variance_weight", variance_weight, " (0: Eq. 7 alone)")
-        if not isinstance(n_steps, int | np.integer) or n_steps < 1:
-            raise ValueError(f"n_steps must be an int >= 1 (1: Eq. 4's one-step target), got {n_steps!r}.")
         if not 0.0 <= kl_balance <= 1.0:
             raise ValueError(f"kl_balance must be in [0, 1] (0.8: DreamerV2's), got {kl_balance!r}.")
         if not (isinstance(contrastive_temperature, int | float) and contrastive_temperature > 0):
@@ -239,7 +232,6 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
         self.critic_representation_weight = float(critic_representation_weight)
         self.kl_balance, self.contrastive_temperature = float(kl_balance), float(contrastive_temperature)
         self.variance_weight = float(variance_weight)
-        self.n_steps = int(n_steps)
         if ent_coef_learning_rate is not None:
             _check_weight("ent_coef_learning_rate", ent_coef_learning_rate, " (None: learning_rate)")
         self.ent_coef, self.target_entropy, self.ent_coef_learning_rate = ent_coef, target_entropy, ent_coef_learning_rate
@@ -339,7 +331,7 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
         return posterior, cvb
 
     def _update(self, data: MultiAgentSequenceSamples) -> dict[str, float]:
-        policy, n = self.policy, self.n_agents
+        policy, head, n = self.policy, self.policy.head, self.n_agents
         logs: dict[str, float] = {}
         # 1-2. One representation pass over the windows, then the world model on the CVB (Eq. 7). When the
         # critics shape the representation, its step waits for the critic loss and takes both at once (step 4).
@@ -362,6 +354,8 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
         features_t, features_next = features[:, :-1].flatten(0, 1), features[:, 1:].flatten(0, 1)
         state, next_state = features_t.flatten(-2), features_next.flatten(-2)  # every agent's features side by side
         actions = data.actions[:, 1:].flatten(0, 1)
+        rewards = data.rewards[:, 1:].flatten(0, 1)
+        terminated = data.terminated[:, 1:].flatten()
 
         # 3. Teammate models (Eq. 8-9) and their errors, which set the adaptive horizon (Eq. 10).
         mate_loss, mate_params = teammate_loss(policy, features_t, actions, valid)
@@ -372,13 +366,18 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
 
         # 4. MASAC critics on every agent's features (Eq. 3-4).
         ent_coef = self.log_ent_coef.detach().exp()
+        with th.no_grad():
+            next_sample = policy.act(features_next)
         # The TD target reads the detached features at t + 1 either way; only the critics' input at t may carry
         # gradient, scaled by the weight on its way into the representation (the critics' own gradient is unscaled).
         critic_state = state
         if critic_shaped:
             shaped = attached[:, :-1].flatten(0, 1).flatten(-2)
             critic_state = state + self.critic_representation_weight * (shaped - state)
-        critic_loss, q_value = self._critic_loss(data, critic_state, next_state, features_next, actions, valid, ent_coef)
+        critic_loss, q_value = soft_critic_loss(
+            head, policy.q_values, policy.target_q_values, critic_state, next_state, actions, rewards,
+            terminated, valid, next_sample, ent_coef, self.gamma,
+        )  # fmt: skip
         if critic_shaped:
             # The CVB does not reach the critics, so their gradient is the critic loss's alone, as without shaping.
             self._check_finite({"world_model/total": cvb.total})
@@ -387,7 +386,9 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
             self._step(policy.critic_optimizer, critic_loss, "train/critic_loss")
 
         # 5. HPO actor: alpha_HPO * MASAC (Eq. 2) + self-imagination (Eq. 11) from the posterior states.
-        masac_actor_loss, entropy = self._masac_actor_loss(features_t, state, actions, valid, ent_coef)
+        sample = policy.act(features_t)
+        masac_terms, entropy = soft_actor_loss(head, policy.q_values, state, actions, sample, ent_coef)
+        masac_actor_loss = (masac_terms * valid).sum() / valid.sum().clamp(min=1.0)
         # imagine detaches the starts and casts them to fp32 itself.
         start = ImaginationStart(
             *(x.flatten(0, 1) for x in (posterior.policy_global, posterior.hidden, posterior.local_mean, posterior.embed))
@@ -411,7 +412,9 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
         # 6. Values on imagined states (Eq. 12) and temperatures (Eq. 5).
         value_loss = imagination_value_loss(policy, imagination)
         self._step(policy.value_optimizer, value_loss, "train/value_loss")
-        self._temperature_step(entropy)
+        ent_coef_loss = temperature_loss(self.log_ent_coef, entropy, self.target_entropy_value)
+        if self.ent_coef_optimizer is not None:
+            self._step(self.ent_coef_optimizer, ent_coef_loss, "train/ent_coef_loss")
 
         logs.update(
             {
@@ -437,41 +440,6 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
             logs[f"rollout_length/{agent}"] = float(horizons[idx])
             logs[f"teammates/error_of_{agent}"] = float((errors[:, idx] * off_diagonal[:, idx]).sum() / max(n - 1, 1))
         return logs
-
-    def _critic_loss(
-        self,
-        data: MultiAgentSequenceSamples,
-        state: th.Tensor,
-        next_state: th.Tensor,
-        features_next: th.Tensor,
-        actions: th.Tensor,
-        valid: th.Tensor,
-        ent_coef: th.Tensor,
-    ) -> tuple[th.Tensor, th.Tensor]:
-        """Eq. 3 on the window's transitions, with the ``n_steps`` target (Eq. 4 when 1); ``(loss, mean Q)``."""
-        policy = self.policy
-        with th.no_grad():
-            next_sample = policy.act(features_next)
-        next_value = soft_next_value(policy.head, policy.target_q_values, next_state, next_sample, ent_coef)
-        batch, length = data.terminated.shape
-        target = n_step_td_target(
-            data.rewards, data.terminated, data.is_first, next_value.view(batch, length - 1, -1), self.gamma, self.n_steps
-        ).flatten(0, 1)
-        return soft_q_regression(policy.head, policy.q_values, state, actions, target, valid)
-
-    def _masac_actor_loss(
-        self, features_t: th.Tensor, state: th.Tensor, actions: th.Tensor, valid: th.Tensor, ent_coef: th.Tensor
-    ) -> tuple[th.Tensor, th.Tensor]:
-        """Eq. 2 averaged over the agents that act; ``(loss, entropy (N, n))``."""
-        sample = self.policy.act(features_t)
-        terms, entropy = soft_actor_loss(self.policy.head, self.policy.q_values, state, actions, sample, ent_coef)
-        return (terms * valid).sum() / valid.sum().clamp(min=1.0), entropy
-
-    def _temperature_step(self, entropy: th.Tensor) -> None:
-        """Eq. 5 (learned temperatures only)."""
-        if self.ent_coef_optimizer is not None:
-            loss = temperature_loss(self.log_ent_coef, entropy, self.target_entropy_value)
-            self._step(self.ent_coef_optimizer, loss, "train/ent_coef_loss")
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
         state_dicts = [

@@ -142,13 +142,7 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
         self.use_mixed_precision = resolve_mixed_precision(self.mixed_precision, self.device)
         self.policy_kwargs = {**self.policy_kwargs, "n_agents": self.env_layout.n_agents}
         self.policy_kwargs["mixed_precision"] = self.use_mixed_precision
-        # SB3 builds n-step returns into its own replay buffers (and warns that a custom buffer ignores them); the
-        # sequence buffer stores whole windows, and an algorithm with ``n_steps`` computes them in its loss (CLWPO).
-        n_steps, self.n_steps = self.n_steps, 1
-        try:
-            super()._setup_model()
-        finally:
-            self.n_steps = n_steps
+        super()._setup_model()
 
     def set_env(self, env: GymEnv, force_reset: bool = True) -> None:
         layout = self._check_layout(env)  # type: ignore[arg-type]

@@ -7,8 +7,7 @@ Multi-agent soft actor-critic pieces shared by MASAC and CLWPO's model-free half
   expectations over agent ``i``'s own policy in Eq. 2 and Eq. 4 are exact sums (discrete SAC,
   Christodoulou 2019); for continuous actions it takes the full joint action and outputs one value.
 - ``soft_state_value`` / ``soft_td_target``: the soft value and the target ``y_i`` of Eq. 4.
-- ``soft_next_value`` and ``soft_q_regression``, composed by ``soft_critic_loss`` (Eq. 3);
-  ``soft_actor_loss`` (Eq. 2), ``temperature_loss`` (Eq. 5).
+- ``soft_critic_loss`` (Eq. 3), ``soft_actor_loss`` (Eq. 2), ``temperature_loss`` (Eq. 5).
 """
 
 from collections.abc import Callable
@@ -109,64 +108,6 @@ def _min_q(q_function: QFunction, *args: Any, **kwargs: Any) -> th.Tensor:
     return th.min(th.stack(q_function(*args, **kwargs)), dim=0).values
 
 
-def soft_next_value(
-    head: ActionHead,
-    target_q_function: QFunction,
-    next_state: th.Tensor,
-    next_sample: ActionSample,
-    ent_coef: th.Tensor,
-) -> th.Tensor:
-    """
-    The soft value ``V_i(s')`` inside Eq. 4 under the target critics, without gradient.
-
-    Teammates' next actions are sampled from their current policies (``next_sample``); agent ``i``'s
-    own next action is summed over exactly for discrete actions.
-
-    :param head: The action head (discrete or continuous)
-    :param target_q_function: ``(state, actions, own_actions=None) -> [Q^m]`` of the target critics
-    :param next_state: ``(B, D)`` joint state at t + 1
-    :param next_sample: The current policies' action sample at t + 1
-    :param ent_coef: ``(n,)`` temperatures
-    :return: ``(B, n)``
-    """
-    with th.no_grad():
-        if isinstance(head, CategoricalHead):
-            next_q = _min_q(target_q_function, next_state, next_sample.encoded)
-            assert next_sample.log_probs is not None
-            return soft_state_value(next_q, ent_coef, next_sample.log_probs, next_sample.probs)
-        next_q = _min_q(target_q_function, next_state, next_sample.action, own_actions=next_sample.action).squeeze(-1)
-        return soft_state_value(next_q, ent_coef, next_sample.log_prob)
-
-
-def soft_q_regression(
-    head: ActionHead,
-    q_function: QFunction,
-    state: th.Tensor,
-    actions: th.Tensor,
-    target_q: th.Tensor,
-    valid: th.Tensor,
-) -> tuple[th.Tensor, th.Tensor]:
-    """
-    Eq. 3: every critic's squared error to ``target_q``, averaged over valid transitions and agents.
-
-    :param state: ``(B, D)`` joint state at t
-    :param actions: ``(B, n)`` or ``(B, n, d)`` buffer actions at t
-    :param target_q: ``(B, n)`` the targets ``y_i`` (no gradient)
-    :param valid: ``(B, n)`` 1 for real transitions
-    :return: ``(loss, mean Q of the first critic)``
-    """
-    discrete = isinstance(head, CategoricalHead)
-    action_enc = head.encode(actions)
-    current_q = q_function(state, action_enc, own_actions=None if discrete else action_enc)
-    if discrete:
-        current_q = [q.gather(-1, actions.long().unsqueeze(-1)).squeeze(-1) for q in current_q]
-    else:
-        current_q = [q.squeeze(-1) for q in current_q]
-    n_valid = valid.sum().clamp(min=1.0)
-    loss = th.stack([0.5 * (((q - target_q) ** 2) * valid).sum() / n_valid for q in current_q]).sum()
-    return loss, current_q[0].detach().mean()
-
-
 def soft_critic_loss(
     head: ActionHead,
     q_function: QFunction,
@@ -182,15 +123,44 @@ def soft_critic_loss(
     gamma: float,
 ) -> tuple[th.Tensor, th.Tensor]:
     """
-    Eq. 3 with the one-step target of Eq. 4 (``soft_next_value`` then ``soft_q_regression``).
+    Eq. 3 with the target of Eq. 4, averaged over valid transitions and agents.
 
+    Teammates' next actions are sampled from their current policies (``next_sample``); agent ``i``'s
+    own next action is summed over exactly for discrete actions.
+
+    :param head: The action head (discrete or continuous)
+    :param q_function: ``(state, actions, own_actions=None) -> [Q^m]``, each ``(B, n, n_q)``
+    :param target_q_function: The same with the target critics
+    :param state: ``(B, D)`` joint state at t
+    :param next_state: ``(B, D)`` joint state at t + 1 (no gradient is taken through it)
+    :param actions: ``(B, n)`` or ``(B, n, d)`` buffer actions at t
     :param rewards: ``(B, n)`` rewards r_{t+1}
     :param terminated: ``(B,)`` 1 where s_{t+1} is terminal (not a time limit)
+    :param valid: ``(B, n)`` 1 for real transitions (0 where the window crosses a reset)
+    :param next_sample: The current policies' action sample at t + 1
+    :param ent_coef: ``(n,)`` temperatures
+    :param gamma: Discount factor
     :return: ``(loss, mean Q of the first critic)``
     """
-    next_v = soft_next_value(head, target_q_function, next_state, next_sample, ent_coef)
-    target_q = soft_td_target(rewards, terminated, gamma, next_v)
-    return soft_q_regression(head, q_function, state, actions, target_q, valid)
+    discrete = isinstance(head, CategoricalHead)
+    with th.no_grad():
+        if discrete:
+            next_q = _min_q(target_q_function, next_state, next_sample.encoded)
+            assert next_sample.log_probs is not None
+            next_v = soft_state_value(next_q, ent_coef, next_sample.log_probs, next_sample.probs)
+        else:
+            next_q = _min_q(target_q_function, next_state, next_sample.action, own_actions=next_sample.action).squeeze(-1)
+            next_v = soft_state_value(next_q, ent_coef, next_sample.log_prob)
+        target_q = soft_td_target(rewards, terminated, gamma, next_v)
+    action_enc = head.encode(actions)
+    current_q = q_function(state, action_enc, own_actions=None if discrete else action_enc)
+    if discrete:
+        current_q = [q.gather(-1, actions.long().unsqueeze(-1)).squeeze(-1) for q in current_q]
+    else:
+        current_q = [q.squeeze(-1) for q in current_q]
+    n_valid = valid.sum().clamp(min=1.0)
+    loss = th.stack([0.5 * (((q - target_q) ** 2) * valid).sum() / n_valid for q in current_q]).sum()
+    return loss, current_q[0].detach().mean()
 
 
 def soft_actor_loss(
