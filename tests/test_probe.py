@@ -266,7 +266,7 @@ def test_ridge_r2_decodes_linear_targets_in_primal_and_dual_form() -> None:
     y = x[:, 0] + 0.1 * rng.normal(size=30)
     fit, val, test = np.arange(16), np.arange(16, 20), np.arange(20, 30)
     score = ridge_r2(x, [y], np.concatenate([fit, val]), test)[0]
-    z = (x - x[:20].mean(0)) / (x[:20].std(0) + 1e-6)
+    z = (x - x[:20].mean(0)) / x[:20].std(0)
     direct = []
     for k in range(-6, 2):
         w = np.linalg.solve(z[:20].T @ z[:20] + 16 * 10.0**k * np.eye(50), z[:20].T @ (y[:20] - y[:20].mean()))
@@ -274,6 +274,22 @@ def test_ridge_r2_decodes_linear_targets_in_primal_and_dual_form() -> None:
         direct.append(1 - ((y[test] - prediction) ** 2).sum() / ((y[test] - y[test].mean()) ** 2).sum())
     assert any(math.isclose(score, value, rel_tol=1e-6, abs_tol=1e-9) for value in direct)
     assert math.isnan(ridge_r2(x, [np.ones(30)], np.arange(20), test)[0])  # a constant target
+
+
+def test_ridge_r2_ignores_units_that_only_wake_up_in_the_test_rows() -> None:
+    # A ReLU unit that barely moves on the training rows and is large on the test rows carries nothing a ridge can
+    # learn; standardised by its tiny training std it would dominate every test prediction.
+    rng = np.random.default_rng(1)
+    rows = np.arange(200)
+    train, test = rows[:140], rows[140:]
+    x = rng.normal(size=(200, 10))
+    y = x[:, :3] @ np.array([1.0, -2.0, 0.5])
+    dead = np.where(rows >= 140, 5.0 + rng.random(200), 1e-5 * rng.normal(size=200))[:, None]
+    with_dead = np.concatenate([x, dead, np.zeros((200, 1))], axis=1)
+    clean = ridge_r2(x, [y], train, test)[0]
+    assert clean > 0.9
+    assert math.isclose(ridge_r2(with_dead, [y], train, test)[0], clean, rel_tol=1e-6)
+    assert math.isnan(ridge_r2(np.zeros((200, 3)), [y], train, test)[0])  # nothing varies
 
 
 # --- errors ---------------------------------------------------------------------------------------------------

@@ -132,8 +132,16 @@ def ridge_r2(x: np.ndarray, targets: list[np.ndarray], train: np.ndarray, test: 
     """
     Test R^2 of a ridge regression from ``x`` (rows, D) to each target, the strength of each picked on the last
     fifth of ``train`` (by row order). With more dimensions than rows it solves the same ridge in its dual form.
+
+    Dimensions that (nearly) do not vary over the training rows are left out: a ridge cannot learn anything from
+    them, and standardising them would turn, e.g., a ReLU unit that only wakes up in the test episodes into an
+    arbitrarily large input (R^2 in the thousands below zero).
     """
-    x = (x - x[train].mean(0)) / (x[train].std(0) + 1e-6)
+    std = x[train].std(0)
+    keep = std > 1e-3 * max(float(std.mean()), 1e-12)
+    if not keep.any():
+        return [float("nan")] * len(targets)
+    x = (x[:, keep] - x[train][:, keep].mean(0)) / std[keep]
     fit, val = train[: int(0.8 * len(train))], train[int(0.8 * len(train)) :]
     strengths = [len(fit) * 10.0**k for k in range(-6, 2)]
 
