@@ -27,7 +27,7 @@ Usage::
 
 import json
 import sys
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any, NamedTuple
 
@@ -69,9 +69,14 @@ class Inputs(NamedTuple):
     q: np.ndarray  # (T, n)
 
 
+def algos_of(classes: Sequence[str]) -> list[str]:
+    """Registry names whose algorithm class is one of ``classes``."""
+    return [name for name, spec in ALGOS.items() if spec.algo_class in classes]
+
+
 def supported_algos() -> list[str]:
     """Registry names whose models ``probe`` reads (CLWPO, its ablations and MASAC)."""
-    return [name for name, spec in ALGOS.items() if spec.algo_class in SUPPORTED_CLASSES]
+    return algos_of(SUPPORTED_CLASSES)
 
 
 def _train_hint(path: Path) -> str:
@@ -85,34 +90,46 @@ def _train_hint(path: Path) -> str:
     return f"{command} --algo ALGO --task TASK --seed SEED --log-folder LOG_FOLDER"
 
 
-def load_run(run_folder: str | Path, device: str = "cpu") -> tuple[dict[str, Any], BaseAlgorithm]:
+def load_finished_run(
+    run_folder: str | Path, command: str, classes: Sequence[str], names: str, device: str = "cpu"
+) -> tuple[dict[str, Any], BaseAlgorithm]:
     """
-    ``config.yml`` and the final model of a run folder.
+    ``config.yml`` and the final model of a finished run folder whose algorithm class is one of ``classes``.
 
+    :param run_folder: ``<log-folder>/<algo>/<task>/seed_<n>/`` of a finished run
+    :param command: The subcommand asking (its name goes into the error messages)
+    :param classes: The ``"module:Class"`` names the command reads
+    :param names: How the error messages name them, e.g. ``"CLWPO and MASAC"``
+    :param device: Torch device of the model
     :raises FileNotFoundError: The folder lacks ``config.yml`` or ``model.zip`` (the message says how to train it)
-    :raises ValueError: The run's algorithm is not CLWPO or MASAC
+    :raises ValueError: The run's algorithm is not one of ``classes``, or its config names no task
     """
     path = Path(run_folder)
     missing = [name for name in (runs.CONFIG, runs.MODEL) if not (path / name).is_file()]
     if missing:
         raise FileNotFoundError(
             f"RUN_FOLDER {path} has no {' or '.join(missing)}: it is not a finished run. "
-            f"Train it first with `{_train_hint(path)}`, then probe that run folder."
+            f"Train it first with `{_train_hint(path)}`, then run `{command}` on that run folder."
         )
     config = yaml.safe_load((path / runs.CONFIG).read_text()) or {}
     algo = config.get("algo")
     spec = ALGOS.get(str(algo))
-    if spec is None or spec.algo_class not in SUPPORTED_CLASSES:
-        kind = f" ({spec.algo_class})" if spec is not None else ""
+    if spec is None or spec.algo_class not in classes:
+        kind = f" ({spec.algo_class})" if spec is not None else " (not a registered algorithm)"
         raise ValueError(
-            f"RUN_FOLDER {path} is a {algo!r}{kind} run; probe supports CLWPO and MASAC runs only "
-            f"(algos {', '.join(supported_algos())}). Probe one of those runs instead."
+            f"RUN_FOLDER {path} is a {algo!r}{kind} run; {command} supports {names} runs only "
+            f"(algos {', '.join(algos_of(classes))}). Pass the run folder of one of those instead."
         )
     if "task" not in config:
-        raise ValueError(f"{path / runs.CONFIG} names no task; probe a run folder written by `experiments train`.")
+        raise ValueError(f"{path / runs.CONFIG} names no task; pass a run folder written by `experiments train`.")
     model = spec.load_class().load(str(path / runs.MODEL), device=device)
     model.policy.set_training_mode(False)
     return config, model
+
+
+def load_run(run_folder: str | Path, device: str = "cpu") -> tuple[dict[str, Any], BaseAlgorithm]:
+    """``config.yml`` and the final model of a finished CLWPO or MASAC run folder (``load_finished_run``)."""
+    return load_finished_run(run_folder, "probe", SUPPORTED_CLASSES, "CLWPO and MASAC", device)
 
 
 def probe_env(config: Mapping[str, Any], seed: int) -> MultiAgentVecEnv:

@@ -14,16 +14,13 @@ from pathlib import Path
 from typing import Any, NamedTuple
 
 import numpy as np
-import yaml
 from stable_baselines3.common.base_class import BaseAlgorithm
 
 from sb3_clwpo.common.vec_env import MultiAgentVecEnv
-from sb3_clwpo.experiments import runs
 from sb3_clwpo.experiments.config import ENV_SECTION
-from sb3_clwpo.experiments.probe import SUPPORTED_CLASSES, _train_hint, load_run, probe_env
-from sb3_clwpo.experiments.registry import ALGOS
+from sb3_clwpo.experiments.probe import SUPPORTED_CLASSES, algos_of, load_finished_run, probe_env
 
-# CLWPO and MASAC (through probe's load_run) and the parameter-sharing PPO reference: all three act on a
+# CLWPO and MASAC (probe's classes) and the parameter-sharing PPO reference: all three act on a
 # MultiAgentVecEnv (PPO is evaluated on one during training) and have CNN encoders.
 PPO_CLASS = "stable_baselines3:PPO"
 FIGURE_CLASSES = (*SUPPORTED_CLASSES, PPO_CLASS)
@@ -47,42 +44,12 @@ class Moment(NamedTuple):
 
 def figure_algos() -> list[str]:
     """Registry names whose runs the figure commands read."""
-    return [name for name, spec in ALGOS.items() if spec.algo_class in FIGURE_CLASSES]
+    return algos_of(FIGURE_CLASSES)
 
 
 def load_figure_run(run_folder: str | Path, command: str, device: str = "cpu") -> tuple[dict[str, Any], BaseAlgorithm]:
-    """
-    ``config.yml`` and the final model of a run folder of CLWPO, MASAC or the parameter-sharing PPO.
-
-    :param run_folder: ``<log-folder>/<algo>/<task>/seed_<n>/`` of a finished run
-    :param command: The subcommand asking (its name goes into the error messages)
-    :param device: Torch device of the model
-    :raises FileNotFoundError: The folder lacks ``config.yml`` or ``model.zip`` (the message says how to train it)
-    :raises ValueError: The run's algorithm has no figure support, or its config names no task
-    """
-    path = Path(run_folder)
-    missing = [name for name in (runs.CONFIG, runs.MODEL) if not (path / name).is_file()]
-    if missing:
-        raise FileNotFoundError(
-            f"RUN_FOLDER {path} has no {' or '.join(missing)}: it is not a finished run. "
-            f"Train it first with `{_train_hint(path)}`, then run `{command}` on that run folder."
-        )
-    config = yaml.safe_load((path / runs.CONFIG).read_text()) or {}
-    algo = config.get("algo")
-    spec = ALGOS.get(str(algo))
-    if spec is None or spec.algo_class not in FIGURE_CLASSES:
-        kind = f" ({spec.algo_class})" if spec is not None else " (not a registered algorithm)"
-        raise ValueError(
-            f"RUN_FOLDER {path} is a {algo!r}{kind} run; {command} supports CLWPO, MASAC and PPO runs only "
-            f"(algos {', '.join(figure_algos())}). Pass the run folder of one of those instead."
-        )
-    if spec.algo_class in SUPPORTED_CLASSES:
-        return load_run(path, device)
-    if "task" not in config:
-        raise ValueError(f"{path / runs.CONFIG} names no task; pass a run folder written by `experiments train`.")
-    model = spec.load_class().load(str(path / runs.MODEL), device=device)
-    model.policy.set_training_mode(False)
-    return config, model
+    """``config.yml`` and the final model of a finished CLWPO, MASAC or PPO run folder (``load_finished_run``)."""
+    return load_finished_run(run_folder, command, FIGURE_CLASSES, "CLWPO, MASAC and PPO", device)
 
 
 def figure_env(config: Mapping[str, Any], seed: int, render: bool = False) -> MultiAgentVecEnv:
