@@ -302,6 +302,17 @@ def test_ablation_flags_change_what_they_should() -> None:
     assert values["train/actor_loss"] == pytest.approx(
         values["train/masac_actor_loss"] + values["train/imagination_loss"], rel=1e-4, abs=1e-5
     )
+    # CLWPO-masac: MASAC on the features alone; imagination and the values it trains are skipped.
+    masac_only = tiny_model(imagination=False)
+    value_before = [p.detach().clone() for p in masac_only.policy.value.parameters()]
+    actor_before = [p.detach().clone() for p in masac_only.policy.actor.parameters()]
+    masac_only.learn(200)
+    values = masac_only.logger.name_to_value
+    assert "train/imagination_loss" not in values and "train/value_loss" not in values
+    assert values["train/actor_loss"] == pytest.approx(values["train/masac_actor_loss"], rel=1e-5, abs=1e-6)
+    for before, after in zip(value_before, masac_only.policy.value.parameters(), strict=True):
+        th.testing.assert_close(before, after.detach(), rtol=0, atol=0)
+    assert any(not th.equal(b, a) for b, a in zip(actor_before, masac_only.policy.actor.parameters(), strict=True))
 
 
 @pytest.mark.parametrize("continuous", [False, True])
@@ -361,6 +372,10 @@ def test_bad_arguments() -> None:
         CLWPO("CnnPolicy", env, model_free_weight=-1.0)
     with pytest.raises(ValueError, match="model_free_weight"):
         CLWPO("CnnPolicy", env, model_free_weight=float("nan"))
+    with pytest.raises(ValueError, match="imagination must be True"):
+        CLWPO("CnnPolicy", env, imagination=0)
+    with pytest.raises(ValueError, match="leaves nothing to train the actors"):
+        CLWPO("CnnPolicy", env, model_free_weight=0.0, imagination=False)
     for weight in (-0.5, float("inf")):
         with pytest.raises(ValueError, match="critic_representation_weight"):
             CLWPO("CnnPolicy", env, critic_representation_weight=weight)

@@ -20,7 +20,7 @@ from sb3_clwpo.experiments.__main__ import main, parse_marks
 from sb3_clwpo.experiments.config import parse_overrides, resolve_hyperparams, split_hyperparams
 from sb3_clwpo.experiments.iqm import bootstrap_iqm, iqm_interval
 from sb3_clwpo.experiments.parameter_sharing import SharedPolicyEpisodeLogger
-from sb3_clwpo.experiments.plot import aggregate, make_plots, trailing_mean
+from sb3_clwpo.experiments.plot import ablation_panels, aggregate, load_curves, make_plots, trailing_mean
 from sb3_clwpo.experiments.sweep import Job, JobResult, LocalBackend, load_sweep, run_sweep
 from sb3_clwpo.experiments.table import make_tables, time_to_target
 from sb3_clwpo.experiments.train import train
@@ -168,8 +168,16 @@ class RecordingBackend:
 
 def test_shipped_protocols() -> None:
     paper = load_sweep("paper")
-    assert len(paper) == 5 * 4 * 5 and {job.episodes for job in paper} == {2000}
-    assert {job.algo for job in paper} == {"clwpo", "masac", "clwpo_rec_obs", "clwpo_fixed_roll", "clwpo_image"}
+    assert len(paper) == 5 * (5 * 4 + 5) and {job.episodes for job in paper} == {2000}
+    table_ablations = {"clwpo_rec_obs", "clwpo_fixed_roll", "clwpo_image"}
+    fig5_arms = {"clwpo_seq_len_8", "clwpo_seq_len_32", "clwpo_k_2", "clwpo_k_10", "clwpo_masac"}
+    assert {job.algo for job in paper} == {"clwpo", "masac"} | table_ablations | fig5_arms
+    assert {job.task for job in paper if job.algo in fig5_arms} == {"pistonball_6"}
+    # Fig. 5 on a CPU budget: every arm of the paper's four panels, on pistonball_6.
+    ablations = load_sweep("ablations")
+    assert {job.algo for job in ablations} == {"clwpo", "clwpo_image", "clwpo_rec_obs"} | fig5_arms
+    assert {job.task for job in ablations} == {"pistonball_6"} and {job.episodes for job in ablations} == {300}
+    assert len(ablations) == 8 * 2
     cpu = load_sweep("cpu")
     assert len(cpu) == 3 * 2 * 3 and {job.episodes for job in cpu} == {1000}
     assert {job.algo for job in cpu} == {"clwpo", "masac", "ppo"} and {job.task for job in cpu} == {
@@ -352,6 +360,27 @@ def test_plot_writes_figures(synthetic_logs: Path, tmp_path: Path, capsys: pytes
     assert written == [out / "fig2_returns.png", out / "fig5_ablations.png"]
     for path in written:
         assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and path.stat().st_size > 10_000
+
+
+def test_fig5_has_a_panel_per_ablation_group(synthetic_logs: Path) -> None:
+    for algo in ("clwpo_seq_len_8", "clwpo_masac", "clwpo_image", "clwpo_k_10"):
+        write_run(synthetic_logs, algo, "pistonball_5", 0, [35] * 50)
+    write_run(synthetic_logs, "clwpo_rec_obs", "cooperative_pong", 0, [35] * 50)  # no pong panel but this one
+    rows = ablation_panels(load_curves([synthetic_logs], smooth=5))
+    # One row per task (paper order), panels in Fig. 5's order; each panel holds its arms and their base.
+    assert [[panel.title for panel in row] for row in rows] == [
+        ["(a) Representation, Cooperative Pong"],
+        [
+            "(a) Sequence length, Pistonball 5agents",
+            "(b) Rollout length, Pistonball 5agents",
+            "(c) Policy learning, Pistonball 5agents",
+        ],
+    ]
+    pong, pistonball = rows
+    assert set(pistonball[2].curves) == {"clwpo", "clwpo_image", "clwpo_masac"}
+    assert set(pistonball[0].curves) == {"clwpo", "clwpo_seq_len_8"}
+    assert pistonball[0].labels == {"clwpo": "CLWPO (default)"}
+    assert set(pong[0].curves) == {"clwpo", "clwpo_rec_obs"}
 
 
 def test_module_entry_point_help() -> None:

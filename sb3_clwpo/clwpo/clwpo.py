@@ -13,6 +13,7 @@ from stable_baselines3.common.utils import polyak_update
 
 from sb3_clwpo.clwpo.adaptive_horizon import TeammateErrorTracker, adaptive_rollout_length, fixed_rollout_length
 from sb3_clwpo.clwpo.imagination import (
+    Imagination,
     ImaginationStart,
     imagination_actor_loss,
     imagination_entropy_weight,
@@ -71,7 +72,8 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
     imagined returns are normalised by their 5th-95th percentile range (DreamerV3).
 
     Ablations of the paper are flags: ``contrastive=False`` (CLWPO-rec_obs), ``rollout_length="fixed"``
-    (CLWPO-fixed_roll), ``model_free_weight=0`` (CLWPO-image, planning only).
+    (CLWPO-fixed_roll), ``model_free_weight=0`` (CLWPO-image, planning only), ``imagination=False``
+    (CLWPO-masac, model-free only: Fig. 5(c)).
 
     :param policy: ``"CnnPolicy"``, ``"MlpPolicy"`` or a ``CLWPOPolicy`` subclass
     :param env: A ``MultiAgentVecEnv`` from ``sb3_clwpo.make_vec_env``
@@ -93,6 +95,9 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
         starts from, drawn at random each update; None: all of them. Imagination costs ``n`` trajectories
         per start, so this bounds its share of an update on CPU
     :param model_free_weight: ``alpha_HPO``, weight of the MASAC actor loss in the HPO objective (0: CLWPO-image)
+    :param imagination: Self-imagination (Eq. 10-12) in the HPO objective. False gives CLWPO-masac, Fig. 5(c)'s
+        "MASAC only" arm: MASAC on the learned features alone, without imagination and the value functions only
+        it reads (nor their cost); the world model and the teammate models still train
     :param contrastive: InfoNCE state model (True) or pixel reconstruction (False: CLWPO-rec_obs)
     :param kl_scale: Weight of the transition KL in the CVB
     :param vae_kl_scale: Weight of the VAE KL in the CVB
@@ -156,6 +161,7 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
         rollout_k: int = 5,
         imagination_batch_size: int | None = 64,
         model_free_weight: float = 1.0,
+        imagination: bool = True,
         contrastive: bool = True,
         kl_scale: float = 1.0,
         vae_kl_scale: float = 0.1,
@@ -187,6 +193,13 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
         if imagination_batch_size is not None and imagination_batch_size < 1:
             raise ValueError(f"imagination_batch_size must be >= 1 or None, got {imagination_batch_size!r}.")
         _check_weight("model_free_weight (alpha_HPO)", model_free_weight)
+        if not isinstance(imagination, bool | np.bool_):
+            raise ValueError(f"imagination must be True (HPO) or False (CLWPO-masac, MASAC only), got {imagination!r}.")
+        if model_free_weight == 0 and not imagination:
+            raise ValueError(
+                "model_free_weight=0 with imagination=False leaves nothing to train the actors: "
+                "set model_free_weight=0 for CLWPO-image or imagination=False for CLWPO-masac, not both."
+            )
         _check_weight(
             "critic_representation_weight", critic_representation_weight, " (0: the paper's CVB-only representation)"
         )
@@ -227,7 +240,7 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
         )
         self.value_tau, self.lam = value_tau, lam
         self.rollout_length, self.rollout_k, self.model_free_weight = rollout_length, int(rollout_k), float(model_free_weight)
-        self.imagination_batch_size = imagination_batch_size
+        self.imagination_batch_size, self.imagination = imagination_batch_size, bool(imagination)
         self.kl_scale, self.vae_kl_scale, self.free_nats, self.error_decay = kl_scale, vae_kl_scale, free_nats, error_decay
         self.critic_representation_weight = float(critic_representation_weight)
         self.kl_balance, self.contrastive_temperature = float(kl_balance), float(contrastive_temperature)
@@ -389,29 +402,29 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
         sample = policy.act(features_t)
         masac_terms, entropy = soft_actor_loss(head, policy.q_values, state, actions, sample, ent_coef)
         masac_actor_loss = (masac_terms * valid).sum() / valid.sum().clamp(min=1.0)
-        # imagine detaches the starts and casts them to fp32 itself.
-        start = ImaginationStart(
-            *(x.flatten(0, 1) for x in (posterior.policy_global, posterior.hidden, posterior.local_mean, posterior.embed))
-        )
-        n_starts = start.global_latent.shape[0]
-        start_active = data.active.flatten(0, 1)  # (B * T, n)
-        if self.imagination_batch_size is not None and self.imagination_batch_size < n_starts:
-            rows = th.randperm(n_starts, device=self.device)[: self.imagination_batch_size]
-            start = ImaginationStart(*(x[rows] for x in start))
-            start_active = start_active[rows]
-        imagination = imagine(policy, start, horizons, self.gamma, self.lam)
-        # An agent that has left imagines nothing from there: its trajectories leave the actor and value losses.
-        imagination = imagination._replace(mask=imagination.mask * start_active)
-        return_scale = self.return_normalizer.update(imagination.returns, imagination.mask)
-        imagination_loss = imagination_actor_loss(
-            imagination, imagination_entropy_weight(ent_coef, self.model_free_weight), return_scale
-        )
-        actor_loss = self.model_free_weight * masac_actor_loss + imagination_loss
+        actor_loss = self.model_free_weight * masac_actor_loss
+        imagined = self._imagine(posterior, data, horizons) if self.imagination else None
+        if imagined is not None:
+            return_scale = self.return_normalizer.update(imagined.returns, imagined.mask)
+            imagination_loss = imagination_actor_loss(
+                imagined, imagination_entropy_weight(ent_coef, self.model_free_weight), return_scale
+            )
+            actor_loss = actor_loss + imagination_loss
         self._step(policy.actor_optimizer, actor_loss, "train/actor_loss")
 
         # 6. Values on imagined states (Eq. 12) and temperatures (Eq. 5).
-        value_loss = imagination_value_loss(policy, imagination)
-        self._step(policy.value_optimizer, value_loss, "train/value_loss")
+        if imagined is not None:
+            value_loss = imagination_value_loss(policy, imagined)
+            self._step(policy.value_optimizer, value_loss, "train/value_loss")
+            imagined_return = (imagined.returns.detach() * imagined.mask).sum() / imagined.mask.sum()
+            logs.update(
+                {
+                    "train/imagination_loss": imagination_loss.item(),
+                    "train/imagined_return": float(imagined_return),
+                    "train/return_scale": return_scale,
+                    "train/value_loss": value_loss.item(),
+                }
+            )
         ent_coef_loss = temperature_loss(self.log_ent_coef, entropy, self.target_entropy_value)
         if self.ent_coef_optimizer is not None:
             self._step(self.ent_coef_optimizer, ent_coef_loss, "train/ent_coef_loss")
@@ -422,12 +435,6 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
                 "train/q_value": float(q_value),
                 "train/actor_loss": actor_loss.item(),
                 "train/masac_actor_loss": masac_actor_loss.item(),
-                "train/imagination_loss": imagination_loss.item(),
-                "train/imagined_return": float(
-                    (imagination.returns.detach() * imagination.mask).sum() / imagination.mask.sum()
-                ),
-                "train/return_scale": return_scale,
-                "train/value_loss": value_loss.item(),
                 "train/ent_coef": float(ent_coef.mean()),
                 "train/entropy": float(entropy.detach().mean()),
                 # Between-state std of the policies' input, per dimension (the collapse the variance hinge prevents).
@@ -440,6 +447,28 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
             logs[f"rollout_length/{agent}"] = float(horizons[idx])
             logs[f"teammates/error_of_{agent}"] = float((errors[:, idx] * off_diagonal[:, idx]).sum() / max(n - 1, 1))
         return logs
+
+    def _imagine(self, posterior: Posterior, data: MultiAgentSequenceSamples, horizons: th.Tensor) -> Imagination:
+        """
+        Self-imagination (Eq. 11) of ``h_i`` steps per agent from (a random subset of) the posterior states.
+
+        :param posterior: The representation pass over the windows
+        :param data: The sampled windows
+        :param horizons: ``(n,)`` rollout lengths ``h_i``
+        :return: The imagined trajectories; an agent that has left imagines nothing from there
+        """
+        # imagine detaches the starts and casts them to fp32 itself.
+        start = ImaginationStart(
+            *(x.flatten(0, 1) for x in (posterior.policy_global, posterior.hidden, posterior.local_mean, posterior.embed))
+        )
+        n_starts = start.global_latent.shape[0]
+        start_active = data.active.flatten(0, 1)  # (B * T, n)
+        if self.imagination_batch_size is not None and self.imagination_batch_size < n_starts:
+            rows = th.randperm(n_starts, device=self.device)[: self.imagination_batch_size]
+            start = ImaginationStart(*(x[rows] for x in start))
+            start_active = start_active[rows]
+        imagined = imagine(self.policy, start, horizons, self.gamma, self.lam)
+        return imagined._replace(mask=imagined.mask * start_active)
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
         state_dicts = [

@@ -7,8 +7,10 @@ the standard error (sample std with ``ddof=1`` over sqrt(seeds); none with a sin
 per task.
 
 - ``fig2_returns.png``: the algorithms that are not ablations;
-- ``fig5_ablations.png``: on each task with ablation runs, each ablated algorithm and its ablations
-  (registry entries with ``ablation_of``). Without ablation runs it is not written.
+- ``fig5_ablations.png``: the paper's Fig. 5 layout: on each task with ablation runs (one row per task),
+  one panel per ablation group of the registry (``ABLATION_GROUPS``: (a) sequence length, (b) rollout
+  length, (c) policy learning, (d) representation), each with the ablated algorithm beside the group's
+  arms. Without ablation runs it is not written.
 """
 
 from collections import defaultdict
@@ -20,7 +22,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from sb3_clwpo.experiments.paper import task_label, task_sort_key
-from sb3_clwpo.experiments.registry import ALGOS, algo_sort_key, label
+from sb3_clwpo.experiments.registry import ABLATION_GROUPS, ALGOS, algo_sort_key, label
 from sb3_clwpo.experiments.runs import find_runs
 
 DEFAULT_SMOOTH = 50
@@ -70,22 +72,70 @@ def load_curves(log_folders: Sequence[str | Path], smooth: int = DEFAULT_SMOOTH)
     return curves
 
 
-def plot_panels(curves: Mapping[str, Mapping[str, Curve]], path: str | Path, title: str, smooth: int) -> Path:
-    """One panel per task (paper order), one line and standard-error band per algorithm; saved as PNG."""
-    tasks = sorted(curves, key=task_sort_key)
-    figure = Figure(figsize=(4.2 * len(tasks), 3.4), layout="constrained")
-    axes = figure.subplots(1, len(tasks), squeeze=False)[0]
-    for ax, task in zip(axes, tasks, strict=True):
-        for algo in sorted(curves[task], key=algo_sort_key):
-            curve = curves[task][algo]
-            seeds = int(curve.n_seeds.max())
-            (line,) = ax.plot(curve.episodes, curve.mean, label=f"{label(algo)} ({seeds} seed{'s' * (seeds > 1)})")
-            ax.fill_between(curve.episodes, curve.mean - curve.sem, curve.mean + curve.sem, color=line.get_color(), alpha=0.25)
-        ax.set_title(task_label(task, steps_direction=False))  # returns: higher is better on every task
-        ax.set_xlabel("Training episodes")
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize="small")
-    axes[0].set_ylabel(f"Average team return ({smooth}-episode mean)")
+class Panel(NamedTuple):
+    """One axes of a figure: its title, its curves by algorithm, and legend names that replace the registry's."""
+
+    title: str
+    curves: Mapping[str, Curve]
+    labels: Mapping[str, str] = {}
+
+
+def task_panels(curves: Mapping[str, Mapping[str, Curve]]) -> list[list[Panel]]:
+    """Fig. 2's layout: one row, one panel per task (paper order)."""
+    # Returns: higher is better on every task.
+    return [[Panel(task_label(task, steps_direction=False), curves[task]) for task in sorted(curves, key=task_sort_key)]]
+
+
+def ablation_panels(curves: Mapping[str, Mapping[str, Curve]]) -> list[list[Panel]]:
+    """
+    Fig. 5's layout: a row per task with ablation runs, a panel per ablation group found on it.
+
+    Each panel holds the group's arms and the algorithm they ablate, named "(default)" there, since every
+    arm changes one setting of it.
+    """
+    rows = []
+    for task in sorted(curves, key=task_sort_key):
+        by_group: dict[str, dict[str, Curve]] = defaultdict(dict)
+        for algo, curve in curves[task].items():
+            spec = ALGOS.get(algo)
+            if spec is None or spec.ablation_group is None or spec.ablation_of is None:
+                continue
+            by_group[spec.ablation_group][algo] = curve
+            if spec.ablation_of in curves[task]:
+                by_group[spec.ablation_group][spec.ablation_of] = curves[task][spec.ablation_of]
+        groups = [group for group in ABLATION_GROUPS if group in by_group]
+        row = []
+        for letter, group in zip("abcdefgh", groups, strict=False):
+            bases = {ALGOS[algo].ablation_of for algo in by_group[group]} & set(by_group[group])
+            title = f"({letter}) {group.capitalize()}, {task_label(task, steps_direction=False)}"
+            row.append(Panel(title, by_group[group], {base: f"{label(base)} (default)" for base in bases if base}))
+        if row:
+            rows.append(row)
+    return rows
+
+
+def plot_panels(rows: Sequence[Sequence[Panel]], path: str | Path, title: str, smooth: int) -> Path:
+    """A grid of panels (rows may differ in length), one line and standard-error band per algorithm; saved as PNG."""
+    n_columns = max(len(row) for row in rows)
+    figure = Figure(figsize=(4.2 * n_columns, 3.4 * len(rows)), layout="constrained")
+    grid = figure.subplots(len(rows), n_columns, squeeze=False)
+    for axes, row in zip(grid, rows, strict=True):
+        for ax in axes[len(row) :]:
+            ax.set_visible(False)
+        for ax, panel in zip(axes, row, strict=False):
+            for algo in sorted(panel.curves, key=algo_sort_key):
+                curve = panel.curves[algo]
+                seeds = int(curve.n_seeds.max())
+                name = panel.labels.get(algo, label(algo))
+                (line,) = ax.plot(curve.episodes, curve.mean, label=f"{name} ({seeds} seed{'s' * (seeds > 1)})")
+                ax.fill_between(
+                    curve.episodes, curve.mean - curve.sem, curve.mean + curve.sem, color=line.get_color(), alpha=0.25
+                )
+            ax.set_title(panel.title, fontsize="medium")
+            ax.set_xlabel("Training episodes")
+            ax.grid(alpha=0.3)
+            ax.legend(fontsize="small")
+        axes[0].set_ylabel(f"Average team return ({smooth}-episode mean)")
     figure.suptitle(title)
     figure.savefig(path, dpi=120)
     return Path(path)
@@ -129,16 +179,12 @@ def make_plots(
     main = {task: {a: c for a, c in by_algo.items() if ablation_of(a) is None} for task, by_algo in curves.items()}
     main = {task: by_algo for task, by_algo in main.items() if by_algo}
     if main:
-        written.append(plot_panels(main, out / "fig2_returns.png", "Average team return vs training episodes", smooth))
-    ablations = {}
-    for task, by_algo in curves.items():
-        bases = {ablation_of(algo) for algo in by_algo} - {None}
-        if bases:
-            ablations[task] = {a: c for a, c in by_algo.items() if a in bases or ablation_of(a) in bases}
+        title = "Average team return vs training episodes"
+        written.append(plot_panels(task_panels(main), out / "fig2_returns.png", title, smooth))
+    ablations = ablation_panels(curves)
     if ablations:
-        written.append(
-            plot_panels(ablations, out / "fig5_ablations.png", "Ablations: team return vs training episodes", smooth)
-        )
+        title = "Ablations: team return vs training episodes"
+        written.append(plot_panels(ablations, out / "fig5_ablations.png", title, smooth))
     else:
         print("No ablation runs (registry entries with ablation_of) found: fig5_ablations.png not written.")
     return written

@@ -29,6 +29,7 @@ class AlgoSpec:
     :param fixed: Constructor arguments this entry pins (an ablation's switch); they override the
         file and cannot be overridden from the command line
     :param ablation_of: The registry name of the algorithm this entry ablates (drawn with it in Fig. 5)
+    :param ablation_group: The Fig. 5 panel the ablation is drawn in (one of ``ABLATION_GROUPS``), beside its base
     :param parameter_sharing: A single-agent SB3 algorithm trained on SuperSuit's parameter-sharing
         pipeline (one policy over every agent) instead of a package algorithm on ``MultiAgentVecEnv``
     """
@@ -38,7 +39,14 @@ class AlgoSpec:
     hyperparams: str
     fixed: Mapping[str, Any] = field(default_factory=dict)
     ablation_of: str | None = None
+    ablation_group: str | None = None
     parameter_sharing: bool = False
+
+    def __post_init__(self) -> None:
+        if (self.ablation_of is None) != (self.ablation_group is None):
+            raise ValueError("An ablation needs both ablation_of and ablation_group (its Fig. 5 panel).")
+        if self.ablation_group is not None and self.ablation_group not in ABLATION_GROUPS:
+            raise ValueError(f"ablation_group must be one of {ABLATION_GROUPS}, got {self.ablation_group!r}.")
 
     def load_class(self) -> "type[BaseAlgorithm]":
         """Import and return the algorithm class."""
@@ -59,21 +67,30 @@ class AlgoSpec:
         return self.load_class()(policy, env, seed=seed, verbose=verbose, **kwargs)
 
 
+# The panels of Fig. 5, in the paper's order (a)-(d).
+ABLATION_GROUPS = ("sequence length", "rollout length", "policy learning", "representation")
+
+
+def _clwpo_ablation(label: str, group: str, **fixed: Any) -> AlgoSpec:
+    """A CLWPO ablation: CLWPO's hyperparameters with the switch ``fixed`` pinned."""
+    return AlgoSpec("sb3_clwpo:CLWPO", label, "clwpo", fixed=fixed, ablation_of="clwpo", ablation_group=group)
+
+
 ALGOS: dict[str, AlgoSpec] = {
     "clwpo": AlgoSpec("sb3_clwpo:CLWPO", "CLWPO", "clwpo"),
     "masac": AlgoSpec("sb3_clwpo:MASAC", "MASAC", "masac"),
     # The outside reference: what SB3 users run on PettingZoo (SuperSuit's pipeline, one shared policy).
     "ppo": AlgoSpec("stable_baselines3:PPO", "PPO (SB3, shared)", "ppo", parameter_sharing=True),
-    # Fig. 5 ablations of CLWPO.
-    "clwpo_rec_obs": AlgoSpec(
-        "sb3_clwpo:CLWPO", "CLWPO (reconstruct obs.)", "clwpo", fixed={"contrastive": False}, ablation_of="clwpo"
-    ),
-    "clwpo_fixed_roll": AlgoSpec(
-        "sb3_clwpo:CLWPO", "CLWPO (fixed rollout)", "clwpo", fixed={"rollout_length": "fixed"}, ablation_of="clwpo"
-    ),
-    "clwpo_image": AlgoSpec(
-        "sb3_clwpo:CLWPO", "CLWPO (imagination only)", "clwpo", fixed={"model_free_weight": 0.0}, ablation_of="clwpo"
-    ),
+    # Fig. 5 ablations of CLWPO, one panel per group: (a) the window length T, (b) the initial rollout length k
+    # (and the fixed rollout of Table 1), (c) how the policies learn, (d) the representation's objective.
+    "clwpo_seq_len_8": _clwpo_ablation("CLWPO (seq_len 8)", "sequence length", seq_len=8),
+    "clwpo_seq_len_32": _clwpo_ablation("CLWPO (seq_len 32)", "sequence length", seq_len=32),
+    "clwpo_k_2": _clwpo_ablation("CLWPO (k = 2)", "rollout length", rollout_k=2),
+    "clwpo_k_10": _clwpo_ablation("CLWPO (k = 10)", "rollout length", rollout_k=10),
+    "clwpo_fixed_roll": _clwpo_ablation("CLWPO (fixed rollout)", "rollout length", rollout_length="fixed"),
+    "clwpo_image": _clwpo_ablation("CLWPO (imagination only)", "policy learning", model_free_weight=0.0),
+    "clwpo_masac": _clwpo_ablation("CLWPO (MASAC only)", "policy learning", imagination=False),
+    "clwpo_rec_obs": _clwpo_ablation("CLWPO (reconstruct obs.)", "representation", contrastive=False),
 }
 
 

@@ -15,3 +15,6 @@ groups:
   # rollout length instead of the adaptive one, and trained on imagined returns only.
   - algos: [clwpo_rec_obs, clwpo_fixed_roll, clwpo_image]
     tasks: [cooperative_pong, pistonball_5, pistonball_6, pursuit]
+  # Fig. 5's other arms, on its task: sequence lengths, initial rollout lengths k, MASAC only.
+  - algos: [clwpo_seq_len_8, clwpo_seq_len_32, clwpo_k_2, clwpo_k_10, clwpo_masac]
+    tasks: [pistonball_6]
