@@ -297,12 +297,12 @@ def test_errors_name_the_argument_and_the_fix(masac_pistonball: Path, tmp_path: 
     with pytest.raises(FileNotFoundError, match=r"has no model\.zip.*then run `video` on that run folder"):
         make_video(missing)
 
-    mappo = tmp_path / "logs" / "mappo" / "pistonball_5" / "seed_0"
-    mappo.mkdir(parents=True)
-    (mappo / "config.yml").write_text(yaml.safe_dump({"algo": "mappo", "task": "pistonball_5", "seed": 0}))
-    (mappo / "model.zip").write_bytes(b"")
-    with pytest.raises(ValueError, match=r"'mappo' \(not a registered algorithm\) run; actions supports CLWPO, MASAC and PPO"):
-        make_action_strip(mappo)
+    mamba = tmp_path / "logs" / "mamba" / "pistonball_5" / "seed_0"
+    mamba.mkdir(parents=True)
+    (mamba / "config.yml").write_text(yaml.safe_dump({"algo": "mamba", "task": "pistonball_5", "seed": 0}))
+    (mamba / "model.zip").write_bytes(b"")
+    with pytest.raises(ValueError, match=r"'mamba' \(not a registered algorithm\) run; actions supports CLWPO, MASAC and PPO"):
+        make_action_strip(mamba)
 
     with pytest.raises(SystemExit) as exit_info:
         main(["video", str(masac_pistonball), "--format", "avi"])

@@ -25,6 +25,7 @@ from sb3_clwpo.clwpo.policies import CLWPOPolicy, CnnPolicy, MlpPolicy
 from sb3_clwpo.clwpo.return_normalization import ReturnNormalizer
 from sb3_clwpo.clwpo.teammate_models import teammate_errors, teammate_loss
 from sb3_clwpo.clwpo.world_model import Posterior
+from sb3_clwpo.common.multi_agent import check_finite
 from sb3_clwpo.common.off_policy import MultiAgentOffPolicyAlgorithm
 from sb3_clwpo.common.soft_actor_critic import (
     make_temperatures,
@@ -393,7 +394,7 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
         )  # fmt: skip
         if critic_shaped:
             # The CVB does not reach the critics, so their gradient is the critic loss's alone, as without shaping.
-            self._check_finite({"world_model/total": cvb.total})
+            check_finite({"world_model/total": cvb.total})
             self._step((policy.world_model_optimizer, policy.critic_optimizer), cvb.total + critic_loss, "train/critic_loss")
         else:
             self._step(policy.critic_optimizer, critic_loss, "train/critic_loss")

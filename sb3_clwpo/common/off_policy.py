@@ -4,14 +4,12 @@
 It is SB3's ``OffPolicyAlgorithm`` over a ``MultiAgentVecEnv`` (``n_copies * n_agents`` flat envs,
 flat index ``copy * n_agents + agent``) with what multi-agent learning needs on top:
 
-- the env layout (task, agents, spaces) is read from the env, saved with the model and checked on
-  ``load`` / ``set_env``;
+- what every multi-agent algorithm here shares (``common/multi_agent.py``): the env layout, saved with the model
+  and checked on ``load`` / ``set_env``; team episode statistics; an interruptible ``learn``;
 - the replay buffer is a ``MultiAgentSequenceReplayBuffer`` (windows of joint steps);
 - episodes are counted per copy (team episodes), not once per agent as SB3 would;
 - per-index recurrent state is carried between steps and reset on episode start, and ``predict``
   follows sb3-contrib ``RecurrentPPO``'s ``(obs, state, episode_start, deterministic)`` convention;
-- a ``KeyboardInterrupt`` inside ``learn`` closes the callbacks (progress bar) and leaves a model
-  that saves and loads.
 
 ``num_timesteps`` keeps SB3's meaning: flat env steps, i.e. agent-steps (one team step of a
 5-agent copy is 5 timesteps), the unit SB3 PPO with SuperSuit parameter sharing also counts.
@@ -33,6 +31,7 @@ from torch import nn
 
 from sb3_clwpo.common.buffers import MultiAgentSequenceReplayBuffer
 from sb3_clwpo.common.env_checker import check_multi_agent_env, multi_agent_layout
+from sb3_clwpo.common.multi_agent import MultiAgentAlgorithmMixin, check_finite
 from sb3_clwpo.common.precision import resolve_mixed_precision
 from sb3_clwpo.common.type_aliases import MultiAgentSequenceSamples
 from sb3_clwpo.common.vec_env import MultiAgentLayout
@@ -56,7 +55,7 @@ def validate_seq_len(seq_len: int, max_episode_steps: int | None) -> None:
         )
 
 
-class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
+class MultiAgentOffPolicyAlgorithm(MultiAgentAlgorithmMixin, OffPolicyAlgorithm):
     """
     Off-policy algorithm over a ``MultiAgentVecEnv`` (see the module docstring).
 
@@ -114,25 +113,6 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
         self._learn_callback: BaseCallback | None = None
 
     # --- layout -------------------------------------------------------------------------------
-    @property
-    def n_agents(self) -> int:
-        assert self.env_layout is not None, "The model has no env layout (load it with an env or from a file)."
-        return self.env_layout.n_agents
-
-    def _check_layout(self, env: VecEnv) -> MultiAgentLayout:
-        """``env``'s layout; an env of another task is refused (same spaces are not enough: pistonball_5 and _6 share them)."""
-        saved, new = self.env_layout, multi_agent_layout(env)
-        if saved is None:
-            return new
-        for field in ("task", "n_agents", "agent_ids", "observation_space", "action_space"):
-            if getattr(saved, field) != getattr(new, field):
-                raise ValueError(
-                    f"The env does not match the model: {field} is {getattr(new, field)!r}, the model was trained with "
-                    f"{getattr(saved, field)!r} (task {saved.task!r}). Pass an env built with "
-                    f"`make_vec_env({saved.task!r}, ...)` with the same image size, frame stack and action type."
-                )
-        return new
-
     def _setup_model(self) -> None:
         if self.env is not None:
             self.env_layout = self._check_layout(self.env)
@@ -144,54 +124,11 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
         self.policy_kwargs["mixed_precision"] = self.use_mixed_precision
         super()._setup_model()
 
-    def set_env(self, env: GymEnv, force_reset: bool = True) -> None:
-        layout = self._check_layout(env)  # type: ignore[arg-type]
-        super().set_env(env, force_reset=force_reset)
-        self.env_layout = layout
-        self._last_state = None
-
-    @classmethod
-    def load(cls, path: Any, env: GymEnv | None = None, *args: Any, **kwargs: Any) -> Any:  # type: ignore[override]
-        """
-        SB3's ``load``, with the env layout checked and a clear error for files that are not a save of this class.
-
-        **Security:** SB3 save files hold cloudpickled Python objects (the policy class, schedules, spaces), so
-        loading a zip from an untrusted source can run arbitrary code. Load only files you or someone you trust
-        wrote; to share a model safely, share ``model.policy.state_dict()`` (loaded with
-        ``torch.load(..., weights_only=True)``) and the constructor arguments instead.
-        """
-        if env is not None:
-            check_multi_agent_env(env)
-        try:
-            return super().load(path, env, *args, **kwargs)
-        except FileNotFoundError:
-            raise
-        except (KeyError, ValueError, RuntimeError, OSError, EOFError) as error:
-            if isinstance(error, ValueError) and ("does not match" in str(error) or "do not match" in str(error)):
-                raise  # an env of another task: the message already names the problem and the fix
-            raise ValueError(
-                f"Could not load {cls.__name__} from {path!r}: the file is corrupted or not a {cls.__name__} save "
-                f"({type(error).__name__}: {error}). Save it again with `model.save(path)`."
-            ) from error
+    def _on_new_episodes(self, reset: bool) -> None:
+        if reset:
+            self._last_state = None  # the recurrent state starts afresh with the episodes
 
     # --- rollouts -----------------------------------------------------------------------------
-    def _setup_learn(
-        self,
-        total_timesteps: int,
-        callback: MaybeCallback = None,
-        reset_num_timesteps: bool = True,
-        tb_log_name: str = "run",
-        progress_bar: bool = False,
-    ) -> tuple[int, BaseCallback]:
-        total_timesteps, learn_callback = super()._setup_learn(
-            total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar
-        )
-        self._learn_callback = learn_callback
-        if reset_num_timesteps:
-            # SB3 has just reset the env (and _last_episode_starts): start the recurrent state afresh too.
-            self._last_state = None
-        return total_timesteps, learn_callback
-
     def learn(
         self: SelfMultiAgentOffPolicyAlgorithm,
         total_timesteps: int,
@@ -202,8 +139,9 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
         progress_bar: bool = False,
     ) -> SelfMultiAgentOffPolicyAlgorithm:
         """SB3's ``learn``; ``log_interval`` counts team episodes and ``tb_log_name`` defaults to the class name."""
-        try:
-            return super().learn(
+        return self._interruptible(
+            lambda: OffPolicyAlgorithm.learn(
+                self,
                 total_timesteps=total_timesteps,
                 callback=callback,
                 log_interval=log_interval,
@@ -211,14 +149,7 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
                 reset_num_timesteps=reset_num_timesteps,
                 progress_bar=progress_bar,
             )
-        except KeyboardInterrupt:
-            # Close the progress bar and callbacks; the networks and buffer are left intact so the
-            # caller can still `model.save(...)` what was learned so far.
-            if self._learn_callback is not None:
-                self._learn_callback.on_training_end()
-            if self.verbose >= 1:
-                print(f"Training interrupted at {self.num_timesteps} timesteps; the model can still be saved.")
-            raise
+        )
 
     def _sample_action(
         self, learning_starts: int, action_noise: ActionNoise | None = None, n_envs: int = 1
@@ -239,17 +170,6 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
                 scaled_action = np.clip(scaled_action + action_noise(), -1, 1)
             return self.policy.unscale_action(scaled_action), scaled_action
         return unscaled_action, unscaled_action
-
-    def _update_info_buffer(self, infos: list[dict[str, Any]], dones: np.ndarray | None = None) -> None:
-        """SB3's, on the team records only: one per finished copy, even when a ``VecMonitor`` adds one per agent."""
-        n_agents = self.n_agents
-        team_infos = [
-            {"episode": info["team_episode"], **({"is_success": info["is_success"]} if "is_success" in info else {})}
-            if "team_episode" in info
-            else {}
-            for info in infos[::n_agents]
-        ]
-        super()._update_info_buffer(team_infos, None if dones is None else dones[::n_agents])
 
     def collect_rollouts(
         self,
@@ -321,7 +241,7 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
 
     def _step(self, optimizer: th.optim.Optimizer | tuple[th.optim.Optimizer, ...], loss: th.Tensor, name: str) -> None:
         """Check ``loss``, then one step of each optimizer on its gradient (one backward pass for all of them)."""
-        self._check_finite({name: loss})
+        check_finite({name: loss})
         optimizers = optimizer if isinstance(optimizer, tuple) else (optimizer,)
         for each in optimizers:
             each.zero_grad()
@@ -348,13 +268,3 @@ class MultiAgentOffPolicyAlgorithm(OffPolicyAlgorithm):
 
     def _excluded_save_params(self) -> list[str]:
         return [*super()._excluded_save_params(), "_last_state", "_learn_callback", "actor", "critic", "critic_target"]
-
-    @staticmethod
-    def _check_finite(losses: dict[str, th.Tensor]) -> None:
-        """Fail loudly on NaN/inf losses instead of silently corrupting every network."""
-        for name, value in losses.items():
-            if not bool(th.isfinite(value).all()):
-                raise FloatingPointError(
-                    f"Loss {name!r} is {value.item()} at this update. Lower the learning rate, check the rewards for "
-                    "NaN/inf, or disable mixed precision (mixed_precision=False) to find the cause."
-                )

@@ -1,0 +1,147 @@
+"""
+``MultiAgentAlgorithmMixin``: what every algorithm on a ``MultiAgentVecEnv`` shares, whatever its SB3 base class.
+
+MASAC and CLWPO (through ``MultiAgentOffPolicyAlgorithm``) and MAPPO (an ``OnPolicyAlgorithm``) put it first in
+their bases, so that its methods wrap SB3's:
+
+- the env layout (task, agents, spaces) is saved with the model and checked on ``load`` / ``set_env``;
+- episode statistics are the team records, one per finished copy, not one per agent;
+- a ``KeyboardInterrupt`` inside ``learn`` closes the callbacks (progress bar) and leaves a model that saves;
+- a NaN or inf loss fails loudly, naming the loss and what to try.
+"""
+
+from collections.abc import Callable
+from typing import Any, TypeVar
+
+import numpy as np
+import torch as th
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback
+from stable_baselines3.common.vec_env import VecEnv
+
+from sb3_clwpo.common.env_checker import check_multi_agent_env, multi_agent_layout
+from sb3_clwpo.common.vec_env import MultiAgentLayout
+
+T = TypeVar("T")
+
+# ValueErrors of our own checks during ``load``: their messages already name the problem and the fix.
+_LOAD_CHECK_MESSAGES = ("does not match", "do not match", "batch_size")
+
+
+def check_finite(losses: dict[str, th.Tensor]) -> None:
+    """Fail loudly on NaN/inf losses instead of silently corrupting every network."""
+    for name, value in losses.items():
+        if not bool(th.isfinite(value).all()):
+            raise FloatingPointError(
+                f"Loss {name!r} is {value.item()} at this update. Lower the learning rate, check the rewards for "
+                "NaN/inf, or disable mixed precision (mixed_precision=False) to find the cause."
+            )
+
+
+class MultiAgentAlgorithmMixin:
+    """
+    Layout checks, team episode statistics, interruptible ``learn`` and a guarded ``load`` for SB3 algorithms.
+
+    Put it before the SB3 base class (``class MAPPO(MultiAgentAlgorithmMixin, OnPolicyAlgorithm)``).
+    """
+
+    env_layout: MultiAgentLayout | None
+    _learn_callback: BaseCallback | None
+    num_timesteps: int
+    verbose: int
+
+    @property
+    def n_agents(self) -> int:
+        assert self.env_layout is not None, "The model has no env layout (load it with an env or from a file)."
+        return self.env_layout.n_agents
+
+    def _check_layout(self, env: VecEnv) -> MultiAgentLayout:
+        """``env``'s layout; an env of another task is refused (same spaces are not enough: pistonball_5 and _6 share them)."""
+        saved, new = self.env_layout, multi_agent_layout(env)
+        if saved is None:
+            return new
+        for field in ("task", "n_agents", "agent_ids", "observation_space", "action_space"):
+            if getattr(saved, field) != getattr(new, field):
+                raise ValueError(
+                    f"The env does not match the model: {field} is {getattr(new, field)!r}, the model was trained with "
+                    f"{getattr(saved, field)!r} (task {saved.task!r}). Pass an env built with "
+                    f"`make_vec_env({saved.task!r}, ...)` with the same image size, frame stack and action type."
+                )
+        return new
+
+    def set_env(self, env: GymEnv, force_reset: bool = True) -> None:
+        layout = self._check_layout(env)  # type: ignore[arg-type]
+        super().set_env(env, force_reset=force_reset)  # type: ignore[misc]
+        self.env_layout = layout
+        self._on_new_episodes(True)
+
+    def _setup_learn(
+        self,
+        total_timesteps: int,
+        callback: MaybeCallback = None,
+        reset_num_timesteps: bool = True,
+        tb_log_name: str = "run",
+        progress_bar: bool = False,
+    ) -> tuple[int, BaseCallback]:
+        total_timesteps, learn_callback = super()._setup_learn(  # type: ignore[misc]
+            total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar
+        )
+        self._learn_callback = learn_callback
+        # With reset_num_timesteps, SB3 has just reset the env (and _last_episode_starts).
+        self._on_new_episodes(reset_num_timesteps)
+        return total_timesteps, learn_callback
+
+    def _on_new_episodes(self, reset: bool) -> None:
+        """
+        Drop the per-env state an algorithm carries between steps (recurrent state, active masks).
+
+        :param reset: The env was just reset (or replaced); False when ``learn`` continues the current episodes
+        """
+
+    @classmethod
+    def load(cls, path: Any, env: GymEnv | None = None, *args: Any, **kwargs: Any) -> Any:
+        """
+        SB3's ``load``, with the env layout checked and a clear error for files that are not a save of this class.
+
+        **Security:** SB3 save files hold cloudpickled Python objects (the policy class, schedules, spaces), so
+        loading a zip from an untrusted source can run arbitrary code. Load only files you or someone you trust
+        wrote; to share a model safely, share ``model.policy.state_dict()`` (loaded with
+        ``torch.load(..., weights_only=True)``) and the constructor arguments instead.
+        """
+        if env is not None:
+            check_multi_agent_env(env)
+        try:
+            return super().load(path, env, *args, **kwargs)  # type: ignore[misc]
+        except FileNotFoundError:
+            raise
+        except (KeyError, ValueError, RuntimeError, OSError, EOFError) as error:
+            if isinstance(error, ValueError) and any(message in str(error) for message in _LOAD_CHECK_MESSAGES):
+                raise  # an env of another task or copy count: the message already names the problem and the fix
+            raise ValueError(
+                f"Could not load {cls.__name__} from {path!r}: the file is corrupted or not a {cls.__name__} save "
+                f"({type(error).__name__}: {error}). Save it again with `model.save(path)`."
+            ) from error
+
+    def _interruptible(self, learn: Callable[[], T]) -> T:
+        """Run ``learn``; on ``KeyboardInterrupt`` close the callbacks and re-raise, leaving the model intact."""
+        try:
+            return learn()
+        except KeyboardInterrupt:
+            # Close the progress bar and callbacks; the networks (and any replay buffer) are left intact so the
+            # caller can still `model.save(...)` what was learned so far.
+            if self._learn_callback is not None:
+                self._learn_callback.on_training_end()
+            if self.verbose >= 1:
+                print(f"Training interrupted at {self.num_timesteps} timesteps; the model can still be saved.")
+            raise
+
+    def _update_info_buffer(self, infos: list[dict[str, Any]], dones: np.ndarray | None = None) -> None:
+        """SB3's, on the team records only: one per finished copy, even when a ``VecMonitor`` adds one per agent."""
+        n_agents = self.n_agents
+        team_infos = [
+            {"episode": info["team_episode"], **({"is_success": info["is_success"]} if "is_success" in info else {})}
+            if "team_episode" in info
+            else {}
+            for info in infos[::n_agents]
+        ]
+        super()._update_info_buffer(team_infos, None if dones is None else dones[::n_agents])  # type: ignore[misc]
