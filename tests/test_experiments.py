@@ -168,10 +168,10 @@ class RecordingBackend:
 
 def test_shipped_protocols() -> None:
     paper = load_sweep("paper")
-    assert len(paper) == 5 * (6 * 4 + 5) and {job.episodes for job in paper} == {2000}
+    assert len(paper) == 5 * (7 * 4 + 5) and {job.episodes for job in paper} == {2000}
     table_ablations = {"clwpo_rec_obs", "clwpo_fixed_roll", "clwpo_image"}
     fig5_arms = {"clwpo_seq_len_8", "clwpo_seq_len_32", "clwpo_k_2", "clwpo_k_10", "clwpo_masac"}
-    assert {job.algo for job in paper} == {"clwpo", "masac", "mappo"} | table_ablations | fig5_arms
+    assert {job.algo for job in paper} == {"clwpo", "masac", "mappo", "mamba"} | table_ablations | fig5_arms
     assert {job.task for job in paper if job.algo in fig5_arms} == {"pistonball_6"}
     # Fig. 5 on a CPU budget: every arm of the paper's four panels, on pistonball_6.
     ablations = load_sweep("ablations")
@@ -219,8 +219,8 @@ def test_sweep_skips_finished_runs_and_restarts_cut_off_ones(tmp_path: Path) -> 
 
 def test_sweep_rejects_unknown_algorithms(tmp_path: Path) -> None:
     sweep_file = tmp_path / "bad.yml"
-    sweep_file.write_text(yaml.safe_dump({"episodes": 2, "algos": ["mamba"], "tasks": ["pistonball_5"]}))
-    with pytest.raises(ValueError, match="mamba"):
+    sweep_file.write_text(yaml.safe_dump({"episodes": 2, "algos": ["qmix"], "tasks": ["pistonball_5"]}))
+    with pytest.raises(ValueError, match="qmix"):
         load_sweep(sweep_file)
 
 

@@ -297,12 +297,12 @@ def test_errors_name_the_argument_and_the_fix(masac_pistonball: Path, tmp_path: 
     with pytest.raises(FileNotFoundError, match=r"has no model\.zip.*then run `video` on that run folder"):
         make_video(missing)
 
-    mamba = tmp_path / "logs" / "mamba" / "pistonball_5" / "seed_0"
-    mamba.mkdir(parents=True)
-    (mamba / "config.yml").write_text(yaml.safe_dump({"algo": "mamba", "task": "pistonball_5", "seed": 0}))
-    (mamba / "model.zip").write_bytes(b"")
-    with pytest.raises(ValueError, match=r"'mamba' \(not a registered algorithm\) run; actions supports CLWPO, MASAC and PPO"):
-        make_action_strip(mamba)
+    qmix = tmp_path / "logs" / "qmix" / "pistonball_5" / "seed_0"
+    qmix.mkdir(parents=True)
+    (qmix / "config.yml").write_text(yaml.safe_dump({"algo": "qmix", "task": "pistonball_5", "seed": 0}))
+    (qmix / "model.zip").write_bytes(b"")
+    with pytest.raises(ValueError, match=r"'qmix' \(not a registered algorithm\) run; actions supports CLWPO, MASAC and PPO"):
+        make_action_strip(qmix)
 
     with pytest.raises(SystemExit) as exit_info:
         main(["video", str(masac_pistonball), "--format", "avi"])

@@ -9,7 +9,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv
 from sb3_clwpo import CLWPO, MASAC, make_vec_env
 from sb3_clwpo.common.buffers import MultiAgentSequenceReplayBuffer
 from sb3_clwpo.common.off_policy import validate_seq_len
-from tests.conftest import VectorTeamEnv, tiny_env
+from tests.conftest import TINY_CLWPO, VectorTeamEnv, tiny_env
 
 MODELS = [MASAC, CLWPO]
 
@@ -125,6 +125,18 @@ def test_seq_len_longer_than_an_episode() -> None:
         validate_seq_len(17, 15)
     with pytest.raises(ValueError, match=">= 2"):
         validate_seq_len(1, None)
+
+
+def test_load_on_episodes_shorter_than_the_default_window(tmp_path) -> None:
+    # SB3's load builds the model with the default seq_len (16) before it restores the saved one: the window is
+    # checked against the env only then, so a model saved on 10-step episodes loads on them.
+    env = tiny_env(max_cycles=10)
+    model = CLWPO("CnnPolicy", env, **{**TINY_CLWPO, "seq_len": 6})
+    model.save(tmp_path / "short")
+    loaded = CLWPO.load(tmp_path / "short", env=env)
+    assert loaded.seq_len == 6
+    with pytest.raises(ValueError, match="longer than an episode"):
+        CLWPO("CnnPolicy", env, **{**TINY_CLWPO, "seq_len": 12})
 
 
 class _MultiDiscreteTeamEnv(VectorTeamEnv):

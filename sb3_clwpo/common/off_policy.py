@@ -92,7 +92,6 @@ class MultiAgentOffPolicyAlgorithm(MultiAgentAlgorithmMixin, OffPolicyAlgorithm)
         self.env_layout: MultiAgentLayout | None = None
         if env is not None:
             self.env_layout = multi_agent_layout(env)  # type: ignore[arg-type]
-            validate_seq_len(seq_len, check_multi_agent_env(env).max_episode_steps)
         self.seq_len = seq_len
         self.mixed_precision = mixed_precision
         replay_buffer_kwargs = dict(replay_buffer_kwargs or {})
@@ -116,6 +115,9 @@ class MultiAgentOffPolicyAlgorithm(MultiAgentAlgorithmMixin, OffPolicyAlgorithm)
     def _setup_model(self) -> None:
         if self.env is not None:
             self.env_layout = self._check_layout(self.env)
+            # Here rather than in __init__: SB3's load builds the model with the default arguments and restores the
+            # saved ones (seq_len among them) before it calls _setup_model.
+            validate_seq_len(self.seq_len, check_multi_agent_env(self.env).max_episode_steps)
         if self.env_layout is None:
             raise ValueError("A multi-agent algorithm needs an env (or a saved layout) to build its networks.")
         self.replay_buffer_kwargs["n_agents"] = self.env_layout.n_agents

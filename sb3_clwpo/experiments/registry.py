@@ -80,6 +80,7 @@ ALGOS: dict[str, AlgoSpec] = {
     "clwpo": AlgoSpec("sb3_clwpo:CLWPO", "CLWPO", "clwpo"),
     "masac": AlgoSpec("sb3_clwpo:MASAC", "MASAC", "masac"),
     "mappo": AlgoSpec("sb3_clwpo:MAPPO", "MAPPO", "mappo"),
+    "mamba": AlgoSpec("sb3_clwpo:MAMBA", "MAMBA", "mamba"),
     # The outside reference: what SB3 users run on PettingZoo (SuperSuit's pipeline, one shared policy).
     "ppo": AlgoSpec("stable_baselines3:PPO", "PPO (SB3, shared)", "ppo", parameter_sharing=True),
     # Fig. 5 ablations of CLWPO, one panel per group: (a) the window length T, (b) the initial rollout length k

@@ -3,13 +3,11 @@
 #
 #     python -m sb3_clwpo.experiments sweep paper --log-folder logs/paper
 #
-# The paper's MAMBA baseline is not implemented yet: add it to `groups[0].algos` once it is
-# registered (sb3_clwpo/experiments/registry.py). Each algorithm uses its hyperparams/<algo>.yml
-# entry for the task.
+# Each algorithm uses its hyperparams/<algo>.yml entry for the task.
 episodes: 2000
 seeds: [0, 1, 2, 3, 4]
 groups:
-  - algos: [clwpo, masac, mappo]
+  - algos: [clwpo, masac, mappo, mamba]
     tasks: [cooperative_pong, pistonball_5, pistonball_6, pursuit]
   # Fig. 5: CLWPO without its contrastive representation (reconstructs observations), with a fixed
   # rollout length instead of the adaptive one, and trained on imagined returns only.
