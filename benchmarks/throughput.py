@@ -5,7 +5,7 @@ Compares the package's algorithms with SB3 ``PPO("CnnPolicy")`` on the SuperSuit
 pipeline (the usual way SB3 users train on PettingZoo), same task, same image pipeline, same machine,
 same run. Steps are agent-steps (SB3's ``num_timesteps``) for every algorithm.
 
-    python benchmarks/throughput.py [--algos masac ppo] [--measure-steps 4000] [--out benchmarks/results/throughput.txt]
+    python benchmarks/throughput.py [--algos masac mappo ppo] [--measure-steps 4000] [--out benchmarks/results/throughput.txt]
 
 For each off-policy algorithm it also times ``train(gradient_steps=k)`` alone with bf16 mixed precision on
 and off (same weights, same buffer) and prints the ratio.
@@ -26,7 +26,7 @@ from stable_baselines3.common.logger import configure
 from stable_baselines3.common.utils import set_random_seed
 from stable_baselines3.common.vec_env import VecMonitor
 
-from sb3_clwpo import CLWPO, MASAC, make_vec_env
+from sb3_clwpo import CLWPO, MAMBA, MAPPO, MASAC, make_vec_env
 from sb3_clwpo.common.tasks import TASKS
 
 TASK = "pistonball_5"
@@ -95,6 +95,12 @@ def profile_update(model: Any, path: str) -> None:
         file.write(prof.key_averages().table(sort_by="cpu_time_total", row_limit=30))
 
 
+def build_mappo(args: argparse.Namespace) -> Any:
+    """MAPPO at its shipped defaults (``hyperparams/mappo.yml`` keeps them), on the package's env pipeline."""
+    env = make_vec_env(TASK, n_envs=args.n_envs, seed=0, frame_stack=args.frame_stack, image_size=args.image_size)
+    return MAPPO("CnnPolicy", env, seed=0)
+
+
 def build_ppo(args: argparse.Namespace) -> Any:
     env = ppo_env(args.n_envs, args.frame_stack, args.image_size, seed=0)
     # SuperSuit's pistonball tutorial settings, scaled to a 2-core machine. No `seed=`: SuperSuit's SB3 wrapper
@@ -106,8 +112,11 @@ def build_ppo(args: argparse.Namespace) -> Any:
 ALGOS: dict[str, Callable[..., Any]] = {
     "masac": build_off_policy(MASAC),
     "clwpo": build_off_policy(CLWPO),
+    "mamba": build_off_policy(MAMBA),
+    "mappo": build_mappo,
     "ppo": build_ppo,
 }
+ON_POLICY = ("mappo", "ppo")
 
 
 def cpu_description() -> str:
@@ -130,7 +139,7 @@ def main() -> None:
     parser.add_argument("--image-size", type=int, default=64)
     parser.add_argument("--learning-starts", type=int, default=2_000)
     parser.add_argument("--measure-steps", type=int, default=4_000, help="agent-steps timed for off-policy algorithms")
-    parser.add_argument("--ppo-rollouts", type=int, default=3, help="PPO rollouts timed (n_steps x envs each)")
+    parser.add_argument("--ppo-rollouts", type=int, default=3, help="PPO and MAPPO rollouts timed (n_steps x envs each)")
     parser.add_argument("--n-updates", type=int, default=20, help="updates timed per precision setting")
     parser.add_argument("--profile-dir", default=None, help="write a profile of one update of each off-policy algorithm here")
     args = parser.parse_args()
@@ -147,7 +156,7 @@ def main() -> None:
     for name in args.algos:
         th.manual_seed(0)
         model = ALGOS[name](args)
-        if name == "ppo":
+        if name in ON_POLICY:
             per_rollout = model.n_steps * model.n_envs
             speeds[name] = measure_learn(model, per_rollout, args.ppo_rollouts * per_rollout)
             row = f"{name:<8} {speeds[name]:>14.1f} {'-':>14} {'-':>14} {'-':>10}"
