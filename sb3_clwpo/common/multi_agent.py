@@ -28,6 +28,15 @@ T = TypeVar("T")
 _LOAD_CHECK_MESSAGES = ("does not match", "do not match", "batch_size")
 
 
+def check_learning_rate(learning_rate: Any, example: str) -> None:
+    """A learning rate must be a float or a schedule; ``example`` is the algorithm's default, quoted in the fix."""
+    if isinstance(learning_rate, bool) or not (isinstance(learning_rate, int | float) or callable(learning_rate)):
+        raise ValueError(
+            f"learning_rate must be a float or a schedule (a callable of the remaining progress), got "
+            f"{learning_rate!r} ({type(learning_rate).__name__}); pass e.g. learning_rate={example}."
+        )
+
+
 def check_finite(losses: dict[str, th.Tensor]) -> None:
     """Fail loudly on NaN/inf losses instead of silently corrupting every network."""
     for name, value in losses.items():

@@ -31,7 +31,7 @@ from torch import nn
 
 from sb3_clwpo.common.buffers import MultiAgentSequenceReplayBuffer
 from sb3_clwpo.common.env_checker import check_multi_agent_env, multi_agent_layout
-from sb3_clwpo.common.multi_agent import MultiAgentAlgorithmMixin, check_finite
+from sb3_clwpo.common.multi_agent import MultiAgentAlgorithmMixin, check_finite, check_learning_rate
 from sb3_clwpo.common.precision import resolve_mixed_precision
 from sb3_clwpo.common.type_aliases import MultiAgentSequenceSamples
 from sb3_clwpo.common.vec_env import MultiAgentLayout
@@ -84,11 +84,7 @@ class MultiAgentOffPolicyAlgorithm(MultiAgentAlgorithmMixin, OffPolicyAlgorithm)
         replay_buffer_kwargs: dict[str, Any] | None = None,
         **kwargs: Any,
     ) -> None:
-        if isinstance(learning_rate, bool) or not (isinstance(learning_rate, int | float) or callable(learning_rate)):
-            raise ValueError(
-                f"learning_rate must be a float or a schedule (a callable of the remaining progress), got "
-                f"{learning_rate!r} ({type(learning_rate).__name__}); pass e.g. learning_rate=3e-4."
-            )
+        check_learning_rate(learning_rate, "3e-4")
         self.env_layout: MultiAgentLayout | None = None
         if env is not None:
             self.env_layout = multi_agent_layout(env)  # type: ignore[arg-type]

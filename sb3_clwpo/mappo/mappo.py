@@ -13,7 +13,7 @@ from stable_baselines3.common.utils import FloatSchedule, explained_variance, ob
 from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_clwpo.common.env_checker import multi_agent_layout
-from sb3_clwpo.common.multi_agent import MultiAgentAlgorithmMixin, check_finite
+from sb3_clwpo.common.multi_agent import MultiAgentAlgorithmMixin, check_finite, check_learning_rate
 from sb3_clwpo.common.precision import resolve_mixed_precision
 from sb3_clwpo.common.vec_env import MultiAgentLayout
 from sb3_clwpo.mappo.buffers import MultiAgentRolloutBuffer
@@ -118,11 +118,7 @@ class MAPPO(MultiAgentAlgorithmMixin, OnPolicyAlgorithm):
         device: th.device | str = "auto",
         _init_setup_model: bool = True,
     ) -> None:
-        if isinstance(learning_rate, bool) or not (isinstance(learning_rate, int | float) or callable(learning_rate)):
-            raise ValueError(
-                f"learning_rate must be a float or a schedule (a callable of the remaining progress), got "
-                f"{learning_rate!r} ({type(learning_rate).__name__}); pass e.g. learning_rate=5e-4."
-            )
+        check_learning_rate(learning_rate, "5e-4")
         counts: dict[str, Any] = {"n_steps": n_steps, "batch_size": batch_size, "n_epochs": n_epochs}
         for name, value in counts.items():
             _check_positive(name, value, integer=True, allow_none=name == "batch_size")
