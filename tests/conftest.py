@@ -90,6 +90,19 @@ TINY_CLWPO: dict[str, Any] = {
     "policy_kwargs": {"embed_dim": 16, "hidden_dim": 16, "local_dim": 8, "global_dim": 8, "mlp_dim": 32, "net_arch": [32]},
 }
 
+TINY_MAPPO: dict[str, Any] = {
+    "n_steps": 16, "batch_size": 16, "n_epochs": 2, "policy_kwargs": {"features_dim": 16, "net_arch": [32]},
+}  # fmt: skip
+
+TINY_MAMBA_POLICY: dict[str, Any] = {
+    "embed_dim": 16, "hidden_dim": 16, "n_categoricals": 4, "n_classes": 4, "attention_dim": 16,
+    "attention_layers": 1, "attention_heads": 2, "mlp_dim": 32, "net_arch": [32], "critic_dim": 16,
+}  # fmt: skip
+TINY_MAMBA: dict[str, Any] = {
+    "learning_starts": 60, "batch_size": 4, "seq_len": 6, "buffer_size": 800, "train_freq": 2, "horizon": 3,
+    "ppo_epochs": 2, "ppo_batch_size": 32, "policy_kwargs": TINY_MAMBA_POLICY,
+}  # fmt: skip
+
 
 @pytest.fixture
 def make() -> Iterator[Callable[..., MultiAgentVecEnv]]:
@@ -113,6 +126,8 @@ TINY_ENV_AND_EVAL: dict[str, Any] = {"n_envs": 1, "image_size": 36, "max_cycles"
 TINY_TRAIN: dict[str, dict[str, Any]] = {
     "masac": {**TINY_ENV_AND_EVAL, **TINY_MASAC, "learning_starts": 40, "batch_size": 4},
     "clwpo": {**TINY_ENV_AND_EVAL, **TINY_CLWPO, "learning_starts": 40},
+    "mappo": {**TINY_ENV_AND_EVAL, **TINY_MAPPO},
+    "mamba": {**TINY_ENV_AND_EVAL, **TINY_MAMBA, "learning_starts": 40},
     "ppo": {
         **TINY_ENV_AND_EVAL,
         "n_steps": 16,

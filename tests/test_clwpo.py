@@ -264,6 +264,45 @@ def test_critic_representation_weight_routes_the_td_error_into_the_representatio
         close(g_half - g0, 0.5 * (g1 - g0))
 
 
+def test_critic_gradient_steps_step_only_the_critics_again() -> None:
+    model = tiny_model(seed=2, critic_gradient_steps=3, mixed_precision=False)
+    model.learn(100)
+    policy = model.policy
+    optimizers = {
+        "world_model": policy.world_model_optimizer, "critic": policy.critic_optimizer, "actor": policy.actor_optimizer,
+        "teammates": policy.teammate_optimizer, "value": policy.value_optimizer,
+    }  # fmt: skip
+
+    def steps() -> dict[str, int]:
+        return {name: max(int(state["step"]) for state in opt.state.values()) for name, opt in optimizers.items()}
+
+    before, target = steps(), [p.clone() for p in policy.critic_target.parameters()]
+    model._update(model.replay_buffer.sample(4, seq_len=5))
+    taken = {name: count - before[name] for name, count in steps().items()}
+    assert taken == {"world_model": 1, "critic": 3, "actor": 1, "teammates": 1, "value": 1}
+    # _update leaves the update's own soft target step to train(); each extra critic step takes one before it.
+    assert any(not th.equal(old, new) for old, new in zip(target, policy.critic_target.parameters(), strict=True))
+    single = tiny_model(seed=2, mixed_precision=False)
+    single.learn(100)
+    target = [p.clone() for p in single.policy.critic_target.parameters()]
+    single._update(single.replay_buffer.sample(4, seq_len=5))
+    assert all(th.equal(old, new) for old, new in zip(target, single.policy.critic_target.parameters(), strict=True))
+
+
+def test_per_agent_critics_save_and_load(tmp_path) -> None:
+    policy_kwargs = {**TINY_CLWPO["policy_kwargs"], "share_critic_params": False}
+    model = tiny_model(seed=3, policy_kwargs=policy_kwargs)
+    first = model.policy.critic.q_networks[0][0]
+    assert first.weight.shape[0] == 5 and not first.shared  # one weight per agent
+    assert tiny_model().policy.critic.q_networks[0][0].weight.shape[0] == 1  # the default shares them
+    model.learn(100)
+    model.save(tmp_path / "clwpo")
+    loaded = CLWPO.load(tmp_path / "clwpo", env=tiny_env())
+    assert loaded.policy.share_critic_params is False
+    for key, value in model.policy.critic.state_dict().items():
+        th.testing.assert_close(value, loaded.policy.critic.state_dict()[key])
+
+
 def test_one_representation_pass_per_update(trained: CLWPO) -> None:
     calls = []
     handle = trained.policy.representation.encoder.register_forward_hook(lambda *args: calls.append(1))
@@ -381,6 +420,8 @@ def test_bad_arguments() -> None:
             CLWPO("CnnPolicy", env, critic_representation_weight=weight)
     with pytest.raises(ValueError, match="variance_weight"):
         CLWPO("CnnPolicy", env, variance_weight=-1.0)
+    with pytest.raises(ValueError, match=r"critic_gradient_steps must be an int >= 1"):
+        CLWPO("CnnPolicy", env, critic_gradient_steps=0)
     with pytest.raises(ValueError, match="kl_balance"):
         CLWPO("CnnPolicy", env, kl_balance=1.5)
     with pytest.raises(ValueError, match="contrastive_temperature"):

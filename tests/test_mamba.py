@@ -16,16 +16,7 @@ from sb3_clwpo.mamba.imagination import ImaginedTrajectories, imagine, ppo_actor
 from sb3_clwpo.mamba.latent import balanced_categorical_kl, categorical_kl, straight_through_sample
 from sb3_clwpo.mamba.world_model import RSSMState
 from sb3_clwpo.mamba.world_model_loss import world_model_loss
-from tests.conftest import VectorTeamEnv, tiny_env
-
-TINY_MAMBA_POLICY: dict[str, Any] = {
-    "embed_dim": 16, "hidden_dim": 16, "n_categoricals": 4, "n_classes": 4, "attention_dim": 16,
-    "attention_layers": 1, "attention_heads": 2, "mlp_dim": 32, "net_arch": [32], "critic_dim": 16,
-}  # fmt: skip
-TINY_MAMBA: dict[str, Any] = {
-    "learning_starts": 60, "batch_size": 4, "seq_len": 6, "buffer_size": 800, "train_freq": 2, "horizon": 3,
-    "ppo_epochs": 2, "ppo_batch_size": 32, "policy_kwargs": TINY_MAMBA_POLICY,
-}  # fmt: skip
+from tests.conftest import TINY_MAMBA, TINY_MAMBA_POLICY, VectorTeamEnv, tiny_env
 
 
 def tiny_model(**kwargs: Any) -> MAMBA:

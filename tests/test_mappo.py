@@ -20,12 +20,11 @@ from sb3_clwpo.experiments.registry import get_spec
 from sb3_clwpo.experiments.train import check_algo_kwargs
 from sb3_clwpo.mappo import MultiAgentRolloutBuffer, ValueNorm
 from sb3_clwpo.mappo.losses import clipped_surrogate_loss, clipped_value_loss, minibatch_losses
-from tests.conftest import VectorTeamEnv, tiny_env
+from tests.conftest import TINY_MAPPO, VectorTeamEnv, tiny_env
 from tests.env_helpers import ToyParallelEnv
 from tests.test_agent_exits import LeavingTeamEnv
 
 # 2 copies x 16 steps = 32 joint steps per rollout, two minibatches of 16.
-TINY_MAPPO = {"n_steps": 16, "batch_size": 16, "n_epochs": 2, "policy_kwargs": {"features_dim": 16, "net_arch": [32]}}
 ROLLOUT = 16 * 2 * 5  # agent-steps of one rollout of tiny_env (2 copies of pistonball_5)
 
 
@@ -376,9 +375,9 @@ def test_bad_input_errors_name_the_argument_and_the_fix(tmp_path) -> None:
         ({"n_steps": 0}, "n_steps must be an int > 0"),
         ({"n_epochs": 2.5}, "n_epochs must be an int > 0"),
         ({"batch_size": True}, "batch_size must be an int > 0 or None"),
-        ({"clip_range": 0.0}, "clip_range must be a number > 0"),
-        ({"clip_range_vf": -1.0}, "clip_range_vf must be a number > 0 or None"),
-        ({"max_grad_norm": None}, "max_grad_norm must be a number > 0"),
+        ({"clip_range": 0.0}, "clip_range must be a finite number > 0"),
+        ({"clip_range_vf": -1.0}, "clip_range_vf must be a finite number > 0 or None"),
+        ({"max_grad_norm": None}, "max_grad_norm must be a finite number > 0"),
         ({"gae_lambda": 1.5}, "gae_lambda"),
         ({"learning_rate": "0.001"}, "learning_rate must be a float or a schedule"),
         ({"mixed_precision": "yes"}, "mixed_precision must be 'auto', True or False"),

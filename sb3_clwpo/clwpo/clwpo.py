@@ -25,7 +25,7 @@ from sb3_clwpo.clwpo.policies import CLWPOPolicy, CnnPolicy, MlpPolicy
 from sb3_clwpo.clwpo.return_normalization import ReturnNormalizer
 from sb3_clwpo.clwpo.teammate_models import teammate_errors, teammate_loss
 from sb3_clwpo.clwpo.world_model import Posterior
-from sb3_clwpo.common.multi_agent import check_finite
+from sb3_clwpo.common.multi_agent import check_finite, check_number
 from sb3_clwpo.common.off_policy import MultiAgentOffPolicyAlgorithm
 from sb3_clwpo.common.soft_actor_critic import (
     make_temperatures,
@@ -38,12 +38,6 @@ from sb3_clwpo.common.type_aliases import MultiAgentSequenceSamples
 
 # CLWPO's "auto" target entropy for discrete actions, as a fraction of log|A| (MASAC's is 0.89).
 DISCRETE_TARGET_ENTROPY_SCALE = 0.5
-
-
-def _check_weight(name: str, value: Any, hint: str = "") -> None:
-    """A loss weight must be a finite float >= 0."""
-    if not (isinstance(value, int | float) and np.isfinite(value) and value >= 0):
-        raise ValueError(f"{name} must be a finite float >= 0{hint}, got {value!r}.")
 
 
 class CLWPO(MultiAgentOffPolicyAlgorithm):
@@ -114,6 +108,10 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
         read (as SAC-AE and DrQ train their encoders, and as MASAC's encoder learns here), so that the
         features keep what the values depend on; the actors still read detached features. 0 gives the paper's
         CVB-only representation
+    :param critic_gradient_steps: Critic steps (Eq. 3-4) per update. The first trains the representation with them;
+        the others reuse the windows' detached features (the critics' MLPs only, a small part of an update), each
+        followed by a soft target update, as MASAC's critics step every env step while CLWPO updates every
+        ``train_freq``
     :param ent_coef: ``"auto"`` (learned from 1), ``"auto_<init>"`` or a fixed float: per-agent temperatures
         (Eq. 5). The default starts them at 0.1: CLWPO updates once per ``train_freq`` env steps and Adam moves
         ``log alpha`` by about the learning rate per update, so from 1 the policies would stay near uniform
@@ -172,6 +170,7 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
         variance_weight: float = 1.0,
         error_decay: float = 0.99,
         critic_representation_weight: float = 1.0,
+        critic_gradient_steps: int = 1,
         ent_coef: str | float = "auto_0.1",
         ent_coef_learning_rate: float | None = 3e-3,
         target_entropy: str | float = "auto",
@@ -189,11 +188,9 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
     ) -> None:
         if rollout_length not in ("adaptive", "fixed"):
             raise ValueError(f"rollout_length must be 'adaptive' (Eq. 10) or 'fixed', got {rollout_length!r}.")
-        if not isinstance(rollout_k, int | np.integer) or rollout_k < 1:
-            raise ValueError(f"rollout_k must be an int >= 1 (imagined steps), got {rollout_k!r}.")
-        if imagination_batch_size is not None and imagination_batch_size < 1:
-            raise ValueError(f"imagination_batch_size must be >= 1 or None, got {imagination_batch_size!r}.")
-        _check_weight("model_free_weight (alpha_HPO)", model_free_weight)
+        check_number("rollout_k", rollout_k, 1, integer=True, hint=" (imagined steps)")
+        check_number("imagination_batch_size", imagination_batch_size, 1, integer=True, allow_none=True)
+        check_number("model_free_weight (alpha_HPO)", model_free_weight)
         if not isinstance(imagination, bool | np.bool_):
             raise ValueError(f"imagination must be True (HPO) or False (CLWPO-masac, MASAC only), got {imagination!r}.")
         if model_free_weight == 0 and not imagination:
@@ -201,10 +198,11 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
                 "model_free_weight=0 with imagination=False leaves nothing to train the actors: "
                 "set model_free_weight=0 for CLWPO-image or imagination=False for CLWPO-masac, not both."
             )
-        _check_weight(
-            "critic_representation_weight", critic_representation_weight, " (0: the paper's CVB-only representation)"
+        check_number(
+            "critic_representation_weight", critic_representation_weight, hint=" (0: the paper's CVB-only representation)"
         )
-        _check_weight("variance_weight", variance_weight, " (0: Eq. 7 alone)")
+        check_number("variance_weight", variance_weight, hint=" (0: Eq. 7 alone)")
+        check_number("critic_gradient_steps", critic_gradient_steps, 1, integer=True, hint=" (1: one per update)")
         if not 0.0 <= kl_balance <= 1.0:
             raise ValueError(f"kl_balance must be in [0, 1] (0.8: DreamerV2's), got {kl_balance!r}.")
         if not (isinstance(contrastive_temperature, int | float) and contrastive_temperature > 0):
@@ -244,10 +242,11 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
         self.imagination_batch_size, self.imagination = imagination_batch_size, bool(imagination)
         self.kl_scale, self.vae_kl_scale, self.free_nats, self.error_decay = kl_scale, vae_kl_scale, free_nats, error_decay
         self.critic_representation_weight = float(critic_representation_weight)
+        self.critic_gradient_steps = int(critic_gradient_steps)
         self.kl_balance, self.contrastive_temperature = float(kl_balance), float(contrastive_temperature)
         self.variance_weight = float(variance_weight)
         if ent_coef_learning_rate is not None:
-            _check_weight("ent_coef_learning_rate", ent_coef_learning_rate, " (None: learning_rate)")
+            check_number("ent_coef_learning_rate", ent_coef_learning_rate, hint=" (None: learning_rate)")
         self.ent_coef, self.target_entropy, self.ent_coef_learning_rate = ent_coef, target_entropy, ent_coef_learning_rate
         if _init_setup_model:
             self._setup_model()
@@ -388,16 +387,23 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
         if critic_shaped:
             shaped = attached[:, :-1].flatten(0, 1).flatten(-2)
             critic_state = state + self.critic_representation_weight * (shaped - state)
-        critic_loss, q_value = soft_critic_loss(
-            head, policy.q_values, policy.target_q_values, critic_state, next_state, actions, rewards,
-            terminated, valid, next_sample, ent_coef, self.gamma,
-        )  # fmt: skip
+
+        def td_loss(critic_input: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
+            return soft_critic_loss(
+                head, policy.q_values, policy.target_q_values, critic_input, next_state, actions, rewards,
+                terminated, valid, next_sample, ent_coef, self.gamma,
+            )  # fmt: skip
+
+        critic_loss, q_value = td_loss(critic_state)
         if critic_shaped:
             # The CVB does not reach the critics, so their gradient is the critic loss's alone, as without shaping.
             check_finite({"world_model/total": cvb.total})
             self._step((policy.world_model_optimizer, policy.critic_optimizer), cvb.total + critic_loss, "train/critic_loss")
         else:
             self._step(policy.critic_optimizer, critic_loss, "train/critic_loss")
+        for _ in range(self.critic_gradient_steps - 1):
+            polyak_update(self.critic.parameters(), self.critic_target.parameters(), self.tau)
+            self._step(policy.critic_optimizer, td_loss(state)[0], "train/critic_loss")
 
         # 5. HPO actor: alpha_HPO * MASAC (Eq. 2) + self-imagination (Eq. 11) from the posterior states.
         sample = policy.act(features_t)

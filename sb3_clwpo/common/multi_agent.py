@@ -37,6 +37,31 @@ def check_learning_rate(learning_rate: Any, example: str) -> None:
         )
 
 
+def check_number(
+    name: str,
+    value: Any,
+    minimum: float = 0,
+    strict: bool = False,
+    integer: bool = False,
+    allow_none: bool = False,
+    hint: str = "",
+) -> None:
+    """
+    Raise a ``ValueError`` naming ``name`` unless ``value`` is a finite number (an int with ``integer``; never a bool)
+    at least ``minimum`` (above it with ``strict``), or None where ``allow_none``.
+
+    :param hint: Appended to the requirement in the message, e.g. ``" (the reference uses 15)"``
+    """
+    if allow_none and value is None:
+        return
+    kinds = (int, np.integer) if integer else (int, float, np.integer, np.floating)
+    number = not isinstance(value, bool) and isinstance(value, kinds) and bool(np.isfinite(value))
+    if not number or (value <= minimum if strict else value < minimum):
+        kind = "an int" if integer else "a finite number"
+        none = " or None" if allow_none else ""
+        raise ValueError(f"{name} must be {kind} {'>' if strict else '>='} {minimum}{none}{hint}, got {value!r}.")
+
+
 def check_finite(losses: dict[str, th.Tensor]) -> None:
     """Fail loudly on NaN/inf losses instead of silently corrupting every network."""
     for name, value in losses.items():

@@ -11,7 +11,7 @@ from stable_baselines3.common.type_aliases import GymEnv, Schedule
 
 from sb3_clwpo.clwpo.return_normalization import ReturnNormalizer
 from sb3_clwpo.common.env_checker import multi_agent_layout
-from sb3_clwpo.common.multi_agent import check_finite
+from sb3_clwpo.common.multi_agent import check_finite, check_number
 from sb3_clwpo.common.off_policy import MultiAgentOffPolicyAlgorithm
 from sb3_clwpo.common.type_aliases import MultiAgentSequenceSamples
 from sb3_clwpo.mamba.imagination import ImaginedTrajectories, imagine, ppo_actor_loss, value_loss
@@ -20,11 +20,6 @@ from sb3_clwpo.mamba.world_model import Posterior, RSSMState
 from sb3_clwpo.mamba.world_model_loss import WorldModelLoss, world_model_loss
 
 ADVANTAGE_NORMALIZATIONS = ("std", "percentile", "none")
-
-
-def _check_positive_int(name: str, value: Any, hint: str) -> None:
-    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
-        raise ValueError(f"{name} must be an int >= 1 ({hint}), got {value!r}.")
 
 
 def _check_range(name: str, value: Any, low: float, high: float, hint: str) -> None:
@@ -151,11 +146,12 @@ class MAMBA(MultiAgentOffPolicyAlgorithm):
     ) -> None:
         if env is not None:
             check_discrete(multi_agent_layout(env).action_space)  # type: ignore[arg-type]
-        _check_positive_int("horizon", horizon, "imagined steps; the reference uses 15")
-        _check_positive_int("ppo_epochs", ppo_epochs, "the reference uses 5")
-        _check_positive_int("ppo_batch_size", ppo_batch_size, "imagined steps per minibatch; the reference uses 2000")
+        check_number("horizon", horizon, 1, integer=True, hint=" (imagined steps; the reference uses 15)")
+        check_number("ppo_epochs", ppo_epochs, 1, integer=True, hint=" (the reference uses 5)")
+        steps_hint = " (imagined steps per minibatch; the reference uses 2000)"
+        check_number("ppo_batch_size", ppo_batch_size, 1, integer=True, hint=steps_hint)
         if imagination_batch_size is not None:
-            _check_positive_int("imagination_batch_size", imagination_batch_size, "or None for every posterior state")
+            check_number("imagination_batch_size", imagination_batch_size, 1, integer=True, hint=" (None: every state)")
         _check_range("clip_range", clip_range, 0.0, 1.0, "PPO's eps; the reference uses 0.2")
         _check_range("ent_coef", ent_coef, 0.0, float("inf"), "the reference uses 1e-3")
         _check_range("ent_coef_decay", ent_coef_decay, 0.0, 1.0, "1 keeps ent_coef constant; the reference uses 0.99998")

@@ -13,7 +13,7 @@ from stable_baselines3.common.utils import FloatSchedule, explained_variance, ob
 from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_clwpo.common.env_checker import multi_agent_layout
-from sb3_clwpo.common.multi_agent import MultiAgentAlgorithmMixin, check_finite, check_learning_rate
+from sb3_clwpo.common.multi_agent import MultiAgentAlgorithmMixin, check_finite, check_learning_rate, check_number
 from sb3_clwpo.common.precision import resolve_mixed_precision
 from sb3_clwpo.common.vec_env import MultiAgentLayout
 from sb3_clwpo.mappo.buffers import MultiAgentRolloutBuffer
@@ -21,17 +21,6 @@ from sb3_clwpo.mappo.losses import minibatch_losses
 from sb3_clwpo.mappo.policies import CnnPolicy, MAPPOPolicy, MlpPolicy
 
 SelfMAPPO = TypeVar("SelfMAPPO", bound="MAPPO")
-
-
-def _check_positive(name: str, value: Any, integer: bool = False, allow_none: bool = False) -> None:
-    """Raise a ``ValueError`` naming ``name`` unless ``value`` is a number (an int with ``integer``) > 0, or allowed None."""
-    if allow_none and value is None:
-        return
-    kinds = (int, np.integer) if integer else (int, float, np.integer, np.floating)
-    if isinstance(value, bool) or not isinstance(value, kinds) or value <= 0:
-        kind = "an int" if integer else "a number"
-        none = " or None" if allow_none else ""
-        raise ValueError(f"{name} must be {kind} > 0{none}, got {value!r}.")
 
 
 class MAPPO(MultiAgentAlgorithmMixin, OnPolicyAlgorithm):
@@ -121,12 +110,12 @@ class MAPPO(MultiAgentAlgorithmMixin, OnPolicyAlgorithm):
         check_learning_rate(learning_rate, "5e-4")
         counts: dict[str, Any] = {"n_steps": n_steps, "batch_size": batch_size, "n_epochs": n_epochs}
         for name, value in counts.items():
-            _check_positive(name, value, integer=True, allow_none=name == "batch_size")
+            check_number(name, value, strict=True, integer=True, allow_none=name == "batch_size")
         numbers: dict[str, Any] = {"max_grad_norm": max_grad_norm, "huber_delta": huber_delta, "target_kl": target_kl}
         numbers.update(clip_range=clip_range, clip_range_vf=clip_range_vf)
         for name, value in numbers.items():
             if not callable(value):  # clip ranges may be schedules
-                _check_positive(name, value, allow_none=name not in ("max_grad_norm", "clip_range"))
+                check_number(name, value, strict=True, allow_none=name not in ("max_grad_norm", "clip_range"))
         if not 0.0 < gamma <= 1.0 or not 0.0 <= gae_lambda <= 1.0:
             raise ValueError(f"Need 0 < gamma <= 1 and 0 <= gae_lambda <= 1, got gamma={gamma!r}, gae_lambda={gae_lambda!r}.")
         if rollout_buffer_class is not None and not (
