@@ -68,6 +68,16 @@ def masac_pong_shared(logs: Path) -> Path:
 
 
 @pytest.fixture(scope="module")
+def mappo_pong(logs: Path) -> Path:
+    return tiny_run(logs, "mappo", "cooperative_pong")
+
+
+@pytest.fixture(scope="module")
+def mamba_pistonball(logs: Path) -> Path:
+    return tiny_run(logs, "mamba", "pistonball_5")
+
+
+@pytest.fixture(scope="module")
 def ppo_pistonball(logs: Path) -> Path:
     return tiny_run(logs, "ppo", "pistonball_5")
 
@@ -86,7 +96,15 @@ def episode(run: Path, **kwargs: Any) -> list[Any]:
 
 
 @pytest.mark.parametrize(
-    ("run", "agents"), [("clwpo_pistonball", 5), ("masac_pong_shared", 2), ("ppo_pistonball", 5), ("clwpo_pong", 2)]
+    ("run", "agents"),
+    [
+        ("clwpo_pistonball", 5),
+        ("masac_pong_shared", 2),
+        ("ppo_pistonball", 5),
+        ("clwpo_pong", 2),
+        ("mappo_pong", 2),
+        ("mamba_pistonball", 5),
+    ],
 )
 def test_attention_grid(run: str, agents: int, request: pytest.FixtureRequest, tmp_path: Path) -> None:
     path = make_attention(request.getfixturevalue(run), tmp_path, step=3, seed=SEED)
@@ -238,6 +256,17 @@ def test_gif_has_a_frame_per_state(masac_pistonball: Path, tmp_path: Path, capsy
     assert len(imageio.mimread(short)) == 4 + 1
 
 
+@pytest.mark.parametrize("run", ["mappo_pong", "mamba_pistonball"])
+def test_video_and_strip_of_mappo_and_mamba(run: str, request: pytest.FixtureRequest, tmp_path: Path) -> None:
+    """MAPPO acts without state, MAMBA carries its RSSM state and messages: both play the same episode twice."""
+    folder = request.getfixturevalue(run)
+    moments, replay = episode(folder, max_steps=6), episode(folder, max_steps=6)
+    assert [m.step for m in moments] == list(range(7)) and all(m.actions is not None for m in moments[:-1])
+    assert all(np.array_equal(a.actions, b.actions) for a, b in zip(moments[:-1], replay[:-1], strict=True))
+    assert len(imageio.mimread(make_video(folder, tmp_path, max_steps=3, seed=SEED))) == 3 + 1
+    assert make_action_strip(folder, tmp_path, frames=2, seed=SEED).name.startswith(f"actions_{run.split('_')[0]}_")
+
+
 def test_mp4(clwpo_pong: Path, tmp_path: Path) -> None:
     pytest.importorskip("imageio_ffmpeg")
     path = make_video(clwpo_pong, tmp_path, video_format="mp4", max_steps=3, seed=SEED)
@@ -301,7 +330,8 @@ def test_errors_name_the_argument_and_the_fix(masac_pistonball: Path, tmp_path: 
     qmix.mkdir(parents=True)
     (qmix / "config.yml").write_text(yaml.safe_dump({"algo": "qmix", "task": "pistonball_5", "seed": 0}))
     (qmix / "model.zip").write_bytes(b"")
-    with pytest.raises(ValueError, match=r"'qmix' \(not a registered algorithm\) run; actions supports CLWPO, MASAC and PPO"):
+    supports = "actions supports CLWPO, MASAC, MAPPO, MAMBA and PPO"
+    with pytest.raises(ValueError, match=rf"'qmix' \(not a registered algorithm\) run; {supports}"):
         make_action_strip(qmix)
 
     with pytest.raises(SystemExit) as exit_info:

@@ -232,7 +232,8 @@ def make_parser() -> argparse.ArgumentParser:
     attention = _figure_parser(
         commands,
         "attention",
-        "Fig. 3: activation-based attention maps of every conv layer of each agent's encoder (CLWPO, MASAC, PPO)",
+        "Fig. 3: activation-based attention maps of every conv layer of each agent's encoder "
+        "(CLWPO, MASAC, MAPPO, MAMBA, PPO)",
         "attention_<algo>_<task>_seed_<n>.png",
     )
     attention.add_argument("--step", type=int, default=20, help="team step of the episode whose observations are shown")

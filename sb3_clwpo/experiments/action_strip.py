@@ -163,7 +163,7 @@ def make_action_strip(
     Write ``actions_<algo>_<task>_seed_<n>.png``: ``frames`` moments of a deterministic evaluation episode
     (see the module docstring).
 
-    :param run_folder: A finished run folder of CLWPO, MASAC or PPO
+    :param run_folder: A finished run folder of CLWPO, MASAC, MAPPO, MAMBA or PPO
     :param out: Folder of the PNG (default: the run folder)
     :param frames: Panels of the strip (fewer when the episode is shorter)
     :param seed: Seed of the episode

@@ -7,10 +7,11 @@ output after the nonlinearity that follows it (the ReLU; the convolution's own o
 map is upsampled (bilinear) to the observation's size, scaled by its maximum and drawn with the ``jet`` colormap
 over the agent's newest frame (the last of its stacked frames).
 
-The encoders: CLWPO's ``policy.representation.encoder`` and MASAC's ``policy.encoder`` (``AgentImageCNN`` /
-``AgentGridCNN``: per-agent ``AgentConv2d`` layers, agents on the channel axis, agent-major, or folded into the
-batch with ``share_agent_params``), and the parameter-sharing PPO's ``NatureCNN`` (agents are its batch). For one
-env copy all three lay a layer's output out as ``(n_agents * channels, h, w)``, agent-major.
+The encoders: CLWPO's ``policy.representation.encoder``, MASAC's ``policy.encoder``, MAPPO's ``policy.actor_encoder``
+and MAMBA's ``policy.world_model.encoder`` (``AgentImageCNN`` / ``AgentGridCNN``: per-agent ``AgentConv2d`` layers,
+agents on the channel axis, agent-major, or folded into the batch with ``share_agent_params``), and the
+parameter-sharing PPO's ``NatureCNN`` (agents are its batch). For one env copy all of them lay a layer's output out
+as ``(n_agents * channels, h, w)``, agent-major.
 
 The observation is that of step ``--step`` of a deterministic evaluation episode (the run's env, ``--seed``).
 
@@ -53,6 +54,10 @@ def encoder_of(model: BaseAlgorithm, obs: np.ndarray) -> tuple[nn.Module, Callab
         encoder = policy.representation.encoder
     elif isinstance(getattr(policy, "encoder", None), nn.Module):  # MASAC
         encoder = policy.encoder
+    elif isinstance(getattr(policy, "actor_encoder", None), nn.Module):  # MAPPO: the actors' encoder, not the value's
+        encoder = policy.actor_encoder
+    elif hasattr(policy, "world_model"):  # MAMBA: the world model's encoder, whose embedding the RSSM filters
+        encoder = policy.world_model.encoder
     elif isinstance(getattr(policy, "pi_features_extractor", None), nn.Module):  # SB3 PPO: the actor's extractor
         extractor = policy.pi_features_extractor
 
@@ -104,7 +109,7 @@ def attention_maps(model: BaseAlgorithm, obs: np.ndarray) -> tuple[list[str], np
     """
     The attention map of every convolution of every agent's encoder on one copy's observations.
 
-    :param model: A loaded CLWPO, MASAC or SB3 PPO model
+    :param model: A loaded CLWPO, MASAC, MAPPO, MAMBA or SB3 PPO model
     :param obs: ``(n_agents, C, H, W)`` as the env returned them
     :return: The layers' labels and their maps, ``(layers, n_agents, H, W)`` in [0, 1]
     """
@@ -173,7 +178,7 @@ def make_attention(
     Write ``attention_<algo>_<task>_seed_<n>.png``: the attention maps of every agent's encoder at step ``step``
     of a deterministic evaluation episode (see the module docstring).
 
-    :param run_folder: A finished run folder of CLWPO, MASAC or PPO
+    :param run_folder: A finished run folder of CLWPO, MASAC, MAPPO, MAMBA or PPO
     :param out: Folder of the PNG (default: the run folder)
     :param step: Team step of the episode whose observations are shown (0: the first)
     :param seed: Seed of the episode

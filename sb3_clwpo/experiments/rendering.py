@@ -20,10 +20,11 @@ from sb3_clwpo.common.vec_env import MultiAgentVecEnv
 from sb3_clwpo.experiments.config import ENV_SECTION
 from sb3_clwpo.experiments.probe import SUPPORTED_CLASSES, algos_of, load_finished_run, probe_env
 
-# CLWPO and MASAC (probe's classes) and the parameter-sharing PPO reference: all three act on a
+# CLWPO and MASAC (probe's classes), MAPPO, MAMBA and the parameter-sharing PPO reference: all of them act on a
 # MultiAgentVecEnv (PPO is evaluated on one during training) and have CNN encoders.
 PPO_CLASS = "stable_baselines3:PPO"
-FIGURE_CLASSES = (*SUPPORTED_CLASSES, PPO_CLASS)
+FIGURE_CLASSES = (*SUPPORTED_CLASSES, "sb3_clwpo:MAPPO", "sb3_clwpo:MAMBA", PPO_CLASS)
+FIGURE_NAMES = "CLWPO, MASAC, MAPPO, MAMBA and PPO"
 RENDER_MODE = "rgb_array"
 
 StateReadout = Callable[[MultiAgentVecEnv], Any]
@@ -48,8 +49,8 @@ def figure_algos() -> list[str]:
 
 
 def load_figure_run(run_folder: str | Path, command: str, device: str = "cpu") -> tuple[dict[str, Any], BaseAlgorithm]:
-    """``config.yml`` and the final model of a finished CLWPO, MASAC or PPO run folder (``load_finished_run``)."""
-    return load_finished_run(run_folder, command, FIGURE_CLASSES, "CLWPO, MASAC and PPO", device)
+    """``config.yml`` and the final model of a finished run folder of one of ``FIGURE_CLASSES`` (``load_finished_run``)."""
+    return load_finished_run(run_folder, command, FIGURE_CLASSES, FIGURE_NAMES, device)
 
 
 def figure_env(config: Mapping[str, Any], seed: int, render: bool = False) -> MultiAgentVecEnv:
@@ -141,7 +142,7 @@ def play(
         frame, state = tap.after_reset
         recurrent, start, total, step = None, np.ones(env.num_envs, dtype=bool), 0.0, 0
         while max_steps is None or step < max_steps:
-            # CLWPO carries its GRU state; MASAC and PPO pass it through as None.
+            # CLWPO and MAMBA carry their recurrent state; MASAC, MAPPO and PPO pass it through as None.
             actions, recurrent = model.predict(obs, state=recurrent, episode_start=start, deterministic=True)  # type: ignore[arg-type]
             next_obs, rewards, dones, infos = env.step(actions)
             reward = float(np.mean(rewards))  # the team reward, as MultiAgentVecEnv's team episodes count it

@@ -87,7 +87,7 @@ def make_video(
     """
     Write ``<algo>_<task>_seed_<n>.<format>``: one deterministic evaluation episode (see the module docstring).
 
-    :param run_folder: A finished run folder of CLWPO, MASAC or PPO
+    :param run_folder: A finished run folder of CLWPO, MASAC, MAPPO, MAMBA or PPO
     :param out: Folder of the video (default: the run folder)
     :param video_format: ``gif`` or ``mp4``
     :param max_steps: Stop after this many team steps (None: the whole episode)
