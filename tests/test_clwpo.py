@@ -264,41 +264,23 @@ def test_critic_representation_weight_routes_the_td_error_into_the_representatio
         close(g_half - g0, 0.5 * (g1 - g0))
 
 
-def test_critic_gradient_steps_step_only_the_critics_again() -> None:
-    model = tiny_model(seed=2, critic_gradient_steps=3, mixed_precision=False)
-    model.learn(100)
-    policy = model.policy
-    optimizers = {
-        "world_model": policy.world_model_optimizer, "critic": policy.critic_optimizer, "actor": policy.actor_optimizer,
-        "teammates": policy.teammate_optimizer, "value": policy.value_optimizer,
-    }  # fmt: skip
-
-    def steps() -> dict[str, int]:
-        return {name: max(int(state["step"]) for state in opt.state.values()) for name, opt in optimizers.items()}
-
-    before, target = steps(), [p.clone() for p in policy.critic_target.parameters()]
-    model._update(model.replay_buffer.sample(4, seq_len=5))
-    taken = {name: count - before[name] for name, count in steps().items()}
-    assert taken == {"world_model": 1, "critic": 3, "actor": 1, "teammates": 1, "value": 1}
-    # _update leaves the update's own soft target step to train(); each extra critic step takes one before it.
-    assert any(not th.equal(old, new) for old, new in zip(target, policy.critic_target.parameters(), strict=True))
-    single = tiny_model(seed=2, mixed_precision=False)
-    single.learn(100)
-    target = [p.clone() for p in single.policy.critic_target.parameters()]
-    single._update(single.replay_buffer.sample(4, seq_len=5))
-    assert all(th.equal(old, new) for old, new in zip(target, single.policy.critic_target.parameters(), strict=True))
-
-
-def test_per_agent_critics_save_and_load(tmp_path) -> None:
-    policy_kwargs = {**TINY_CLWPO["policy_kwargs"], "share_critic_params": False}
-    model = tiny_model(seed=3, policy_kwargs=policy_kwargs)
-    first = model.policy.critic.q_networks[0][0]
-    assert first.weight.shape[0] == 5 and not first.shared  # one weight per agent
-    assert tiny_model().policy.critic.q_networks[0][0].weight.shape[0] == 1  # the default shares them
+def test_each_agent_has_its_own_critics(tmp_path) -> None:
+    """Eq. 3-4's w_i: a critic network per agent; ``share_agent_params`` shares one (an id tells agents apart)."""
+    model = tiny_model(seed=3)
+    critic = model.policy.critic
+    assert all(net[0].weight.shape[0] == 5 and not net[0].shared for net in critic.q_networks)
+    shared = tiny_model(policy_kwargs={**TINY_CLWPO["policy_kwargs"], "share_agent_params": True})
+    assert all(net[0].weight.shape[0] == 1 for net in shared.policy.critic.q_networks)
+    # Agent 2's Q reaches agent 2's weights only.
+    state = th.randn(3, 5 * model.policy.representation.feature_dim)
+    actions = th.nn.functional.one_hot(th.randint(0, 3, (3, 5)), 3).float()
+    critic(state, actions)[0][:, 2].sum().backward()
+    grad = critic.q_networks[0][0].weight.grad
+    assert grad is not None and bool(grad[2].abs().sum() > 0)
+    assert float(grad[[0, 1, 3, 4]].abs().sum()) == 0.0
     model.learn(100)
     model.save(tmp_path / "clwpo")
     loaded = CLWPO.load(tmp_path / "clwpo", env=tiny_env())
-    assert loaded.policy.share_critic_params is False
     for key, value in model.policy.critic.state_dict().items():
         th.testing.assert_close(value, loaded.policy.critic.state_dict()[key])
 
@@ -420,8 +402,6 @@ def test_bad_arguments() -> None:
             CLWPO("CnnPolicy", env, critic_representation_weight=weight)
     with pytest.raises(ValueError, match="variance_weight"):
         CLWPO("CnnPolicy", env, variance_weight=-1.0)
-    with pytest.raises(ValueError, match=r"critic_gradient_steps must be an int >= 1"):
-        CLWPO("CnnPolicy", env, critic_gradient_steps=0)
     with pytest.raises(ValueError, match="kl_balance"):
         CLWPO("CnnPolicy", env, kl_balance=1.5)
     with pytest.raises(ValueError, match="contrastive_temperature"):
@@ -500,8 +480,8 @@ def test_temperatures_take_their_own_learning_rate() -> None:
     same.learn(150)
     assert same.ent_coef_optimizer is not None and same.ent_coef_optimizer.param_groups[0]["lr"] == 1e-4
     # Faster temperatures move further in the same number of updates.
-    moved = float((model.log_ent_coef - np.log(0.1)).abs().max())
-    assert moved > 5 * float((same.log_ent_coef - np.log(0.1)).abs().max())
+    moved = float(model.log_ent_coef.abs().max())  # from log 1 = 0, the default start
+    assert moved > 5 * float(same.log_ent_coef.abs().max())
     with pytest.raises(ValueError, match="ent_coef_learning_rate"):
         tiny_model(ent_coef_learning_rate=-1.0)
     # The default target entropy of discrete actions is half of a uniform policy's (MASAC's: 0.89 of it).

@@ -108,14 +108,10 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
         read (as SAC-AE and DrQ train their encoders, and as MASAC's encoder learns here), so that the
         features keep what the values depend on; the actors still read detached features. 0 gives the paper's
         CVB-only representation
-    :param critic_gradient_steps: Critic steps (Eq. 3-4) per update. The first trains the representation with them;
-        the others reuse the windows' detached features (the critics' MLPs only, a small part of an update), each
-        followed by a soft target update, as MASAC's critics step every env step while CLWPO updates every
-        ``train_freq``
     :param ent_coef: ``"auto"`` (learned from 1), ``"auto_<init>"`` or a fixed float: per-agent temperatures
-        (Eq. 5). The default starts them at 0.1: CLWPO updates once per ``train_freq`` env steps and Adam moves
-        ``log alpha`` by about the learning rate per update, so from 1 the policies would stay near uniform
-        for most of a 300-episode run (``benchmarks/results/archive/clwpo_tuning``)
+        (Eq. 5). From 1, as MASAC: the near-uniform play of the first episodes gives the world model and the critics
+        varied data (from 0.1 the policies committed within 40 episodes and two pistonball_5 seeds of three never
+        learned; screens 22 and 24, ``docs/experiments.md``)
     :param ent_coef_learning_rate: Learning rate of the temperatures (Eq. 5); None: ``learning_rate`` (SB3's
         SAC). Adam moves ``log alpha`` by about this much per update, and CLWPO updates once per ``train_freq`` env
         steps, so at ``learning_rate`` a temperature moves by only about 0.2 in log space over a 300-episode run.
@@ -170,8 +166,7 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
         variance_weight: float = 1.0,
         error_decay: float = 0.99,
         critic_representation_weight: float = 1.0,
-        critic_gradient_steps: int = 1,
-        ent_coef: str | float = "auto_0.1",
+        ent_coef: str | float = "auto",
         ent_coef_learning_rate: float | None = 3e-3,
         target_entropy: str | float = "auto",
         action_noise: ActionNoise | None = None,
@@ -202,7 +197,6 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
             "critic_representation_weight", critic_representation_weight, hint=" (0: the paper's CVB-only representation)"
         )
         check_number("variance_weight", variance_weight, hint=" (0: Eq. 7 alone)")
-        check_number("critic_gradient_steps", critic_gradient_steps, 1, integer=True, hint=" (1: one per update)")
         if not 0.0 <= kl_balance <= 1.0:
             raise ValueError(f"kl_balance must be in [0, 1] (0.8: DreamerV2's), got {kl_balance!r}.")
         if not (isinstance(contrastive_temperature, int | float) and contrastive_temperature > 0):
@@ -242,7 +236,6 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
         self.imagination_batch_size, self.imagination = imagination_batch_size, bool(imagination)
         self.kl_scale, self.vae_kl_scale, self.free_nats, self.error_decay = kl_scale, vae_kl_scale, free_nats, error_decay
         self.critic_representation_weight = float(critic_representation_weight)
-        self.critic_gradient_steps = int(critic_gradient_steps)
         self.kl_balance, self.contrastive_temperature = float(kl_balance), float(contrastive_temperature)
         self.variance_weight = float(variance_weight)
         if ent_coef_learning_rate is not None:
@@ -387,23 +380,16 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
         if critic_shaped:
             shaped = attached[:, :-1].flatten(0, 1).flatten(-2)
             critic_state = state + self.critic_representation_weight * (shaped - state)
-
-        def td_loss(critic_input: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
-            return soft_critic_loss(
-                head, policy.q_values, policy.target_q_values, critic_input, next_state, actions, rewards,
-                terminated, valid, next_sample, ent_coef, self.gamma,
-            )  # fmt: skip
-
-        critic_loss, q_value = td_loss(critic_state)
+        critic_loss, q_value = soft_critic_loss(
+            head, policy.q_values, policy.target_q_values, critic_state, next_state, actions, rewards,
+            terminated, valid, next_sample, ent_coef, self.gamma,
+        )  # fmt: skip
         if critic_shaped:
             # The CVB does not reach the critics, so their gradient is the critic loss's alone, as without shaping.
             check_finite({"world_model/total": cvb.total})
             self._step((policy.world_model_optimizer, policy.critic_optimizer), cvb.total + critic_loss, "train/critic_loss")
         else:
             self._step(policy.critic_optimizer, critic_loss, "train/critic_loss")
-        for _ in range(self.critic_gradient_steps - 1):
-            polyak_update(self.critic.parameters(), self.critic_target.parameters(), self.tau)
-            self._step(policy.critic_optimizer, td_loss(state)[0], "train/critic_loss")
 
         # 5. HPO actor: alpha_HPO * MASAC (Eq. 2) + self-imagination (Eq. 11) from the posterior states.
         sample = policy.act(features_t)

@@ -40,8 +40,8 @@ class CLWPOPolicy(MultiAgentPolicy):
     :param mlp_dim: Hidden size of the world-model MLPs
     :param net_arch: Hidden sizes of actors, teammate models, critics and values
     :param contrastive: InfoNCE state model (True) or pixel reconstruction (False, CLWPO-rec_obs)
-    :param share_agent_params: One set of per-agent weights for all agents
-    :param share_critic_params: One critic network for all agents (told apart by a one-hot id) instead of one per agent
+    :param share_agent_params: One set of per-agent weights for all agents (critics included: then one critic network,
+        told apart by a one-hot agent id)
     :param world_model_lr: Learning rate of the representation model and latent world
     :param mixed_precision: Run network passes under bf16 autocast
     :param optimizer_class: Optimizer class
@@ -64,7 +64,6 @@ class CLWPOPolicy(MultiAgentPolicy):
         net_arch: list[int] | None = None,
         contrastive: bool = True,
         share_agent_params: bool = False,
-        share_critic_params: bool = True,
         world_model_lr: float = 3e-4,
         mixed_precision: bool = False,
         optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
@@ -84,7 +83,6 @@ class CLWPOPolicy(MultiAgentPolicy):
         )  # fmt: skip
         self.net_arch = net_arch if net_arch is not None else [256, 256]
         self.contrastive, self.share_agent_params = contrastive, share_agent_params
-        self.share_critic_params = share_critic_params
         self.world_model_lr, self.mixed_precision = world_model_lr, mixed_precision
         self.head = make_action_head(action_space)
         self._build(lr_schedule)
@@ -109,10 +107,11 @@ class CLWPOPolicy(MultiAgentPolicy):
         # Agent i's model of teammate j is network i * n + j (Eq. 8-9); the diagonal ones are never trained or used.
         self.teammates = AgentMLP(n * n, feature_dim, self.net_arch, self.head.n_outputs, layer_norm=True)
         n_q = self.head.n_actions if isinstance(self.head, CategoricalHead) else 1
-        # Twin critics over (every agent's features, teammates' actions, agent id).
-        critic_shared = self.share_critic_params
-        self.critic = JointCritic(n, n * feature_dim, action_dim, n_q, self.net_arch, 2, shared=critic_shared)
-        self.critic_target = JointCritic(n, n * feature_dim, action_dim, n_q, self.net_arch, 2, shared=critic_shared)
+        # Agent i's twin critics Q^m_{w_i} (Eq. 3-4) over (every agent's features, teammates' actions, agent id): one
+        # network per agent, as the paper's w_i. One network shared by all agents (0.2.0a0 before screen 24) left the
+        # failing pistonball seeds' critics with action gaps below the temperature (docs/experiments.md).
+        self.critic = JointCritic(n, n * feature_dim, action_dim, n_q, self.net_arch, 2, shared=shared)
+        self.critic_target = JointCritic(n, n * feature_dim, action_dim, n_q, self.net_arch, 2, shared=shared)
         self.critic_target.load_state_dict(self.critic.state_dict())
         self.critic_target.requires_grad_(False)
         # State values v_psi_i of Eq. 12 on every agent's features, one output per agent, with a slow target.
@@ -143,7 +142,6 @@ class CLWPOPolicy(MultiAgentPolicy):
             net_arch=self.net_arch,
             contrastive=self.contrastive,
             share_agent_params=self.share_agent_params,
-            share_critic_params=self.share_critic_params,
             world_model_lr=self.world_model_lr,
             mixed_precision=self.mixed_precision,
         )
