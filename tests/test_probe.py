@@ -22,6 +22,7 @@ from sb3_clwpo.experiments.probe import (
     play,
     probe,
     probe_env,
+    report_path,
 )
 from sb3_clwpo.experiments.probe_state import ridge_r2, screen_width, state_reader
 from sb3_clwpo.experiments.train import train
@@ -85,9 +86,9 @@ def test_clwpo_report_on_cooperative_pong(clwpo_pong: Path) -> None:
 
 
 def test_masac_report_from_the_command_line(masac_pistonball: Path, tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
-    out, json_path = tmp_path / "probe.txt", tmp_path / "probe.json"
+    out, json_path = tmp_path / "probe.txt", tmp_path / "numbers.json"
     argv = ["probe", str(masac_pistonball), "--episodes", "2", "--steps", "40", "--seed", "1"]
-    assert main([*argv, "--out", str(out), "--json", str(json_path)]) == 0
+    assert main([*argv, "--out", str(tmp_path), "--json", str(json_path)]) == 0  # a folder gets probe.txt
     printed = capsys.readouterr().out
     assert str(masac_pistonball) in printed.splitlines()[0] and "model.zip" in printed.splitlines()[0]
     for section in ("1. Q-return correlation", "2. Between-state spread", "3. Ridge R^2"):
@@ -324,3 +325,10 @@ def test_errors_name_the_fix(tmp_path: Path, capsys: pytest.CaptureFixture) -> N
         probe(ppo, episodes=0)
     with pytest.raises(ValueError, match=r"steps \(--steps\) must be >= 0"):
         probe(ppo, steps=-1)
+
+
+def test_report_path_puts_reports_into_folders(tmp_path: Path) -> None:
+    assert report_path(None, "probe.txt") is None
+    assert report_path(tmp_path, "probe.txt") == tmp_path / "probe.txt"  # an existing folder
+    assert report_path(f"{tmp_path}/new/", "probe.json") == tmp_path / "new" / "probe.json"  # a folder to create
+    assert report_path(tmp_path / "mine.txt", "probe.txt") == tmp_path / "mine.txt"  # a file name is kept

@@ -225,8 +225,8 @@ def make_parser() -> argparse.ArgumentParser:
     )
     probe.add_argument("--seed", type=int, default=123, help="seed of the probe's env and of the policy's sampling")
     probe.add_argument("--device", default="cpu", help="torch device of the model")
-    probe.add_argument("--out", help="also write the report to this file")
-    probe.add_argument("--json", help="write the numbers as JSON to this file")
+    probe.add_argument("--out", help="also write the report to this file (a folder: FOLDER/probe.txt)")
+    probe.add_argument("--json", help="write the numbers as JSON to this file (a folder: FOLDER/probe.json)")
     probe.set_defaults(handler=_probe)
 
     attention = _figure_parser(

@@ -26,6 +26,7 @@ Usage::
 """
 
 import json
+import os
 import sys
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -386,6 +387,14 @@ def _jsonable(value: Any) -> Any:
     return value
 
 
+def report_path(path: str | Path | None, name: str) -> Path | None:
+    """``path`` itself, or ``path / name`` when ``path`` is a folder (an existing one, or a path ending in /)."""
+    if path is None:
+        return None
+    folder = Path(path).is_dir() or str(path).endswith(("/", os.sep))
+    return Path(path) / name if folder else Path(path)
+
+
 def run_probe(
     run_folder: str | Path,
     episodes: int = DEFAULT_EPISODES,
@@ -395,7 +404,11 @@ def run_probe(
     out: str | Path | None = None,
     json_path: str | Path | None = None,
 ) -> str:
-    """``probe`` and ``format_report``; writes the text to ``out`` and the numbers to ``json_path`` when given."""
+    """
+    ``probe`` and ``format_report``; writes the text to ``out`` and the numbers to ``json_path`` when given (a folder
+    gets ``probe.txt`` / ``probe.json``; both are resolved before the minutes of play, not after).
+    """
+    out, json_path = report_path(out, "probe.txt"), report_path(json_path, "probe.json")
     report = probe(run_folder, episodes, steps, seed, device)
     text = format_report(report)
     for path, content in ((out, text + "\n"), (json_path, json.dumps(_jsonable(report), indent=2) + "\n")):
