@@ -134,6 +134,19 @@ def test_attention_maps_are_the_mean_squared_activations(masac_pistonball: Path)
     assert not any(module._forward_hooks for module in encoder.modules())  # the hooks are removed
 
 
+def test_default_step_of_a_short_episode_is_its_middle(
+    masac_pistonball: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    moments = episode(masac_pistonball)  # 15-step episodes (max_cycles 15): shorter than DEFAULT_STEP
+    length = moments[-1].step
+    assert length < attention.DEFAULT_STEP
+    shown: list[np.ndarray] = []
+    real = attention.attention_maps
+    monkeypatch.setattr(attention, "attention_maps", lambda model, obs: (shown.append(obs), real(model, obs))[1])
+    make_attention(masac_pistonball, tmp_path, seed=SEED)
+    np.testing.assert_array_equal(shown[0], moments[length // 2].obs)
+
+
 def test_activation_attention_keeps_agents_apart() -> None:
     # Grouped layout (1, n * C, h, w), agent-major: agent 1's channels 3..5 carry one hot spot, agent 0's none.
     activation = th.zeros(1, 2 * 3, 4, 4)
@@ -359,6 +372,6 @@ def test_mp4_without_ffmpeg_says_what_to_install(monkeypatch: pytest.MonkeyPatch
 def test_command_line_defaults_are_the_modules() -> None:
     parser = make_parser()
     args = {name: parser.parse_args([name, "RUN"]) for name in ("attention", "actions", "video")}
-    assert args["attention"].step == attention.DEFAULT_STEP and args["actions"].frames == action_strip.DEFAULT_FRAMES
+    assert args["attention"].step is None and args["actions"].frames == action_strip.DEFAULT_FRAMES
     assert (args["video"].fps, args["video"].format, args["video"].max_steps) == (video.DEFAULT_FPS, "gif", None)
     assert all(parsed.seed == attention.DEFAULT_SEED and parsed.out is None for parsed in args.values())

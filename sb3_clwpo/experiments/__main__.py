@@ -236,7 +236,10 @@ def make_parser() -> argparse.ArgumentParser:
         "(CLWPO, MASAC, MAPPO, MAMBA, PPO)",
         "attention_<algo>_<task>_seed_<n>.png",
     )
-    attention.add_argument("--step", type=int, default=20, help="team step of the episode whose observations are shown")
+    attention.add_argument(
+        "--step", type=int, default=None,
+        help="team step of the episode whose observations are shown (default: 20, or the middle of a shorter episode)",
+    )  # fmt: skip
     attention.set_defaults(handler=_attention)
 
     actions = _figure_parser(

@@ -20,7 +20,6 @@ Usage::
     python -m sb3_clwpo.experiments attention logs/cpu/clwpo/pistonball_5/seed_0 --out figures --step 20
 """
 
-from collections import deque
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
@@ -170,7 +169,7 @@ def plot_attention(
 def make_attention(
     run_folder: str | Path,
     out: str | Path | None = None,
-    step: int = DEFAULT_STEP,
+    step: int | None = None,
     seed: int = DEFAULT_SEED,
     device: str = "cpu",
 ) -> Path:
@@ -180,24 +179,30 @@ def make_attention(
 
     :param run_folder: A finished run folder of CLWPO, MASAC, MAPPO, MAMBA or PPO
     :param out: Folder of the PNG (default: the run folder)
-    :param step: Team step of the episode whose observations are shown (0: the first)
+    :param step: Team step of the episode whose observations are shown (0: the first); None: ``DEFAULT_STEP``, or
+        the middle of an episode that ends before it (a good pistonball team needs 10-15 steps)
     :param seed: Seed of the episode
     :param device: Torch device of the model
     :return: The PNG's path
     """
-    if step < 0:
+    if step is not None and step < 0:
         raise ValueError(f"step (--step) must be >= 0, got {step}; pass the team step of the observation to show.")
     config, model = load_figure_run(run_folder, "attention", device)
     env = figure_env(config, seed)
+    wanted = DEFAULT_STEP if step is None else step
     try:
-        moment = deque(play(model, env, seed, max_steps=step, render=False), maxlen=1)[0]  # the last state played
+        moments = list(play(model, env, seed, max_steps=wanted, render=False))
     finally:
         env.close()
-    if moment.step < step:
-        raise ValueError(
-            f"step (--step) {step} is past the end of the episode ({moment.step} steps with seed {seed}); "
-            f"pass --step {moment.step} or less."
-        )
+    moment = moments[-1]
+    if moment.step < wanted:
+        if step is not None:
+            raise ValueError(
+                f"step (--step) {step} is past the end of the episode ({moment.step} steps with seed {seed}); "
+                f"pass --step {moment.step} or less."
+            )
+        moment = moments[moment.step // 2]
+    step = moment.step
     labels, maps = attention_maps(model, moment.obs)
     frame_stack = int(((config.get("hyperparams") or {}).get(ENV_SECTION) or {}).get("frame_stack", 1))
     frames = [newest_frame(agent_obs, frame_stack) for agent_obs in moment.obs]
