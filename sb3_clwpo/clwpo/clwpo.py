@@ -199,8 +199,7 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
         check_number("variance_weight", variance_weight, hint=" (0: Eq. 7 alone)")
         if not 0.0 <= kl_balance <= 1.0:
             raise ValueError(f"kl_balance must be in [0, 1] (0.8: DreamerV2's), got {kl_balance!r}.")
-        if not (isinstance(contrastive_temperature, int | float) and contrastive_temperature > 0):
-            raise ValueError(f"contrastive_temperature must be a float > 0 (default 0.1), got {contrastive_temperature!r}.")
+        check_number("contrastive_temperature", contrastive_temperature, strict=True, hint=" (default 0.1)")
         # The algorithm's own arguments decide these policy settings; the same key in policy_kwargs would
         # silently win otherwise.
         for key, argument in (("contrastive", "contrastive"), ("world_model_lr", "world_model_learning_rate")):

@@ -150,8 +150,8 @@ class MAMBA(MultiAgentOffPolicyAlgorithm):
         check_number("ppo_epochs", ppo_epochs, 1, integer=True, hint=" (the reference uses 5)")
         steps_hint = " (imagined steps per minibatch; the reference uses 2000)"
         check_number("ppo_batch_size", ppo_batch_size, 1, integer=True, hint=steps_hint)
-        if imagination_batch_size is not None:
-            check_number("imagination_batch_size", imagination_batch_size, 1, integer=True, hint=" (None: every state)")
+        every_state = " (None: every state)"
+        check_number("imagination_batch_size", imagination_batch_size, 1, integer=True, allow_none=True, hint=every_state)
         _check_range("clip_range", clip_range, 0.0, 1.0, "PPO's eps; the reference uses 0.2")
         _check_range("ent_coef", ent_coef, 0.0, float("inf"), "the reference uses 1e-3")
         _check_range("ent_coef_decay", ent_coef_decay, 0.0, 1.0, "1 keeps ent_coef constant; the reference uses 0.99998")
