@@ -179,15 +179,15 @@ def test_shipped_protocols() -> None:
     assert {job.task for job in ablations} == {"pistonball_6"} and {job.episodes for job in ablations} == {300}
     assert len(ablations) == 8 * 2
     cpu = load_sweep("cpu")
-    assert len(cpu) == 3 * 2 * 3 and {job.episodes for job in cpu} == {1000}
-    assert {job.algo for job in cpu} == {"clwpo", "masac", "ppo"} and {job.task for job in cpu} == {
+    assert len(cpu) == 3 * 2 * 5 and {job.episodes for job in cpu} == {1000}
+    assert {job.algo for job in cpu} == {"clwpo", "masac", "ppo", "mappo", "mamba"} and {job.task for job in cpu} == {
         "pistonball_5",
         "cooperative_pong",
     }
     assert [job.seed for job in cpu] == sorted(job.seed for job in cpu)  # seed by seed
     # The timing pilot is the cpu protocol's seed 0 at 300 episodes.
     pilot = load_sweep("cpu_pilot")
-    assert [(job.algo, job.task, job.seed) for job in pilot] == [(job.algo, job.task, job.seed) for job in cpu[:6]]
+    assert [(job.algo, job.task, job.seed) for job in pilot] == [(job.algo, job.task, job.seed) for job in cpu[:10]]
     assert {job.episodes for job in pilot} == {300}
 
 

@@ -1,5 +1,6 @@
-# A protocol that fits the 2-core CPU machines: two tasks, 3 seeds, CLWPO, MASAC and SB3 PPO with
-# parameter sharing (the outside reference), each at its default settings (hyperparams/<algo>.yml).
+# A protocol that fits the 2-core CPU machines: two tasks, 3 seeds, CLWPO, the paper's baselines (MASAC,
+# MAPPO, MAMBA) and SB3 PPO with parameter sharing (the outside reference), each at its default settings
+# (hyperparams/<algo>.yml).
 #
 #     python -m sb3_clwpo.experiments sweep cpu --log-folder benchmarks/results/cpu
 #     python -m sb3_clwpo.experiments table --log-folder benchmarks/results/cpu --at 250,500,1000
@@ -12,8 +13,8 @@
 # its pilot runs took 1.0-1.8 s per episode at the end, so 1000 episodes fit in about 45 minutes while
 # the mean episode stays under about 150 steps, and take longer when a policy plays that well.
 # Measured at 1000 episodes (seed 0, benchmarks/results/cpu): MASAC 2150 s, CLWPO 972 s, PPO 305 s on
-# pistonball_5; CLWPO 1396 s on cooperative_pong.
+# pistonball_5; CLWPO 1396 s on cooperative_pong. MAPPO's and MAMBA's times come from their `cpu_pilot` runs.
 episodes: 1000
 seeds: [0, 1, 2]
-algos: [clwpo, masac, ppo]
+algos: [clwpo, masac, ppo, mappo, mamba]
 tasks: [pistonball_5, cooperative_pong]

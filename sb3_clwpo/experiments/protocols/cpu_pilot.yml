@@ -4,5 +4,5 @@
 #     python -m sb3_clwpo.experiments sweep cpu_pilot --log-folder benchmarks/results/cpu_pilot
 episodes: 300
 seeds: [0]
-algos: [clwpo, masac, ppo]
+algos: [clwpo, masac, ppo, mappo, mamba]
 tasks: [pistonball_5, cooperative_pong]
