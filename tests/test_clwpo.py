@@ -285,6 +285,14 @@ def test_each_agent_has_its_own_critics(tmp_path) -> None:
         th.testing.assert_close(value, loaded.policy.critic.state_dict()[key])
 
 
+def test_update_logs_the_critics_action_gap() -> None:
+    model = tiny_model(seed=2)
+    model.learn(100)
+    logs = model._update(model.replay_buffer.sample(4, seq_len=5))
+    # max_a Q - min_a Q of every agent's own actions: never negative, and the tiny critics do tell actions apart.
+    assert np.isfinite(logs["train/q_action_gap"]) and logs["train/q_action_gap"] > 0
+
+
 def test_one_representation_pass_per_update(trained: CLWPO) -> None:
     calls = []
     handle = trained.policy.representation.encoder.register_forward_hook(lambda *args: calls.append(1))

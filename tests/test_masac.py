@@ -11,7 +11,7 @@ from stable_baselines3.common.logger import configure
 
 from sb3_clwpo import MASAC, TeamEvalCallback
 from sb3_clwpo.common.callbacks import StopTrainingOnTeamEpisodes, TeamEpisodeLogger
-from sb3_clwpo.common.soft_actor_critic import soft_state_value, soft_td_target
+from sb3_clwpo.common.soft_actor_critic import action_gap, soft_state_value, soft_td_target
 from tests.conftest import tiny_env
 
 
@@ -27,6 +27,13 @@ def test_soft_state_value_discrete_and_continuous_by_hand() -> None:
     th.testing.assert_close(v, th.tensor([expected], dtype=th.float32))
     v_cont = soft_state_value(th.tensor([[1.0, 2.0]]), alpha, th.tensor([[-1.0, 0.5]]))
     th.testing.assert_close(v_cont, th.tensor([[1.1, 1.5]]))
+
+
+def test_action_gap_by_hand() -> None:
+    q = th.tensor([[[1.0, 3.0, 2.0], [0.5, 0.5, 0.5]], [[-1.0, 0.0, 4.0], [2.0, 1.0, 0.0]]])  # (B=2, n=2, A=3)
+    weights = th.tensor([[1.0, 1.0], [0.0, 1.0]])  # agent 0 of row 1 does not count
+    assert action_gap(q, weights) == pytest.approx((2.0 + 0.0 + 2.0) / 3)
+    assert np.isnan(action_gap(q[..., 0], weights))  # continuous actions: one Q per state, no gap
 
 
 def test_soft_td_target_bootstraps_unless_terminated() -> None:
@@ -154,6 +161,7 @@ def test_logger_records_losses(env, tmp_path, tiny_kwargs) -> None:
     progress = pd.read_csv(tmp_path / "progress.csv")
     for column in ("train/critic_loss", "train/actor_loss", "train/ent_coef", "rollout/ep_len_mean", "rollout/ep_rew_mean"):
         assert column in progress.columns
+    assert (progress["train/q_action_gap"].dropna() >= 0).all() and progress["train/q_action_gap"].notna().any()
     # Team episodes last at most max_cycles=15 steps (per-agent counting would not change this, the
     # episode count test covers that); a real mean is logged.
     lengths = progress["rollout/ep_len_mean"].dropna()

@@ -28,6 +28,7 @@ from sb3_clwpo.clwpo.world_model import Posterior
 from sb3_clwpo.common.multi_agent import check_finite, check_number
 from sb3_clwpo.common.off_policy import MultiAgentOffPolicyAlgorithm
 from sb3_clwpo.common.soft_actor_critic import (
+    action_gap,
     make_temperatures,
     resolve_target_entropy,
     soft_actor_loss,
@@ -392,7 +393,7 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
 
         # 5. HPO actor: alpha_HPO * MASAC (Eq. 2) + self-imagination (Eq. 11) from the posterior states.
         sample = policy.act(features_t)
-        masac_terms, entropy = soft_actor_loss(head, policy.q_values, state, actions, sample, ent_coef)
+        masac_terms, entropy, q_pi = soft_actor_loss(head, policy.q_values, state, actions, sample, ent_coef)
         masac_actor_loss = (masac_terms * valid).sum() / valid.sum().clamp(min=1.0)
         actor_loss = self.model_free_weight * masac_actor_loss
         imagined = self._imagine(posterior, data, horizons) if self.imagination else None
@@ -425,6 +426,7 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
             {
                 "train/critic_loss": critic_loss.item(),
                 "train/q_value": float(q_value),
+                "train/q_action_gap": action_gap(q_pi, valid),
                 "train/actor_loss": actor_loss.item(),
                 "train/masac_actor_loss": masac_actor_loss.item(),
                 "train/ent_coef": float(ent_coef.mean()),

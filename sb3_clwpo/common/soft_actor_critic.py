@@ -7,7 +7,8 @@ Multi-agent soft actor-critic pieces shared by MASAC and CLWPO's model-free half
   expectations over agent ``i``'s own policy in Eq. 2 and Eq. 4 are exact sums (discrete SAC,
   Christodoulou 2019); for continuous actions it takes the full joint action and outputs one value.
 - ``soft_state_value`` / ``soft_td_target``: the soft value and the target ``y_i`` of Eq. 4.
-- ``soft_critic_loss`` (Eq. 3), ``soft_actor_loss`` (Eq. 2), ``temperature_loss`` (Eq. 5).
+- ``soft_critic_loss`` (Eq. 3), ``soft_actor_loss`` (Eq. 2), ``temperature_loss`` (Eq. 5); ``action_gap``, a
+  diagnostic of how far the critics rank an agent's own actions apart.
 """
 
 from collections.abc import Callable
@@ -170,7 +171,7 @@ def soft_actor_loss(
     actions: th.Tensor,
     sample: ActionSample,
     ent_coef: th.Tensor,
-) -> tuple[th.Tensor, th.Tensor]:
+) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
     """
     Eq. 2 per agent: minimise ``E_{a^i ~ pi_i}[alpha_i log pi_i(a^i) - min_m Q^m_i(s, a^{-i}, a^i)]``.
 
@@ -178,7 +179,9 @@ def soft_actor_loss(
     (Q is not differentiated). Continuous: reparameterised, the gradient flows through Q to the action
     only (the caller steps the actor optimizer alone).
 
-    :return: ``(per-agent loss (B, n), entropy estimate (B, n))``
+    :return: ``(per-agent loss (B, n), entropy estimate (B, n), detached min-over-critics Q)``; the Q is
+        of every own action ``(B, n, A)`` for discrete actions (``action_gap`` reads it), of the sampled one
+        ``(B, n)`` for continuous ones
     """
     action_enc = head.encode(actions)
     if isinstance(head, CategoricalHead):
@@ -186,9 +189,26 @@ def soft_actor_loss(
             q_pi = _min_q(q_function, state, action_enc)
         assert sample.probs is not None and sample.log_probs is not None
         entropy = -(sample.probs * sample.log_probs).sum(-1)
-        return -soft_state_value(q_pi, ent_coef, sample.log_probs, sample.probs), entropy
+        return -soft_state_value(q_pi, ent_coef, sample.log_probs, sample.probs), entropy, q_pi
     q_pi = _min_q(q_function, state, action_enc, own_actions=sample.action).squeeze(-1)
-    return -soft_state_value(q_pi, ent_coef, sample.log_prob), -sample.log_prob
+    return -soft_state_value(q_pi, ent_coef, sample.log_prob), -sample.log_prob, q_pi.detach()
+
+
+def action_gap(q_values: th.Tensor, weights: th.Tensor) -> float:
+    """
+    How far the critics rank agent ``i``'s own actions apart: the weighted mean of ``max_a Q - min_a Q``.
+
+    A diagnostic, not a loss: where it stays far below the entropy bonus ``alpha_i log|A|`` the actor
+    update (Eq. 2) is all entropy and the policy cannot leave uniform for a reason the task gives.
+
+    :param q_values: ``(B, n, A)`` Q of every own action (``soft_actor_loss``'s third output, discrete actions)
+    :param weights: ``(B, n)`` 1 for the states that count (acting agents)
+    :return: The mean gap, or NaN for continuous actions (``q_values`` of shape ``(B, n)``)
+    """
+    if q_values.dim() < 3:
+        return float("nan")
+    gap = q_values.max(dim=-1).values - q_values.min(dim=-1).values
+    return float((gap * weights).sum() / weights.sum().clamp(min=1.0))
 
 
 def temperature_loss(log_ent_coef: th.Tensor, entropy: th.Tensor, target_entropy: float) -> th.Tensor:

@@ -10,6 +10,7 @@ from stable_baselines3.common.utils import polyak_update
 
 from sb3_clwpo.common.off_policy import MultiAgentOffPolicyAlgorithm
 from sb3_clwpo.common.soft_actor_critic import (
+    action_gap,
     make_temperatures,
     resolve_target_entropy,
     soft_actor_loss,
@@ -157,7 +158,7 @@ class MASAC(MultiAgentOffPolicyAlgorithm):
 
         # Actors on detached features (the encoder learns from the critic), against the updated critics.
         sample = policy.act(features[:, 0].detach())
-        actor_terms, entropy = soft_actor_loss(head, policy.q_values, state.detach(), actions, sample, ent_coef)
+        actor_terms, entropy, q_pi = soft_actor_loss(head, policy.q_values, state.detach(), actions, sample, ent_coef)
         # Every sampled state trains the actors (no transition is needed), except those of agents that have left.
         acting = data.active[:, 0]
         actor_loss = (actor_terms * acting).sum() / acting.sum().clamp(min=1.0)
@@ -174,6 +175,7 @@ class MASAC(MultiAgentOffPolicyAlgorithm):
             "train/ent_coef": float(ent_coef.mean()),
             "train/entropy": float(entropy.detach().mean()),
             "train/q_value": float(q_value),
+            "train/q_action_gap": action_gap(q_pi, acting),
         }
         for idx, agent in enumerate(self.env_layout.agent_ids if self.env_layout else []):
             logs[f"train/ent_coef/{agent}"] = float(ent_coef[idx])
