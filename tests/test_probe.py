@@ -50,12 +50,14 @@ def masac_pistonball(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return tiny_run(tmp_path_factory.mktemp("logs"), "masac", "pistonball_5")
 
 
-def check_ranges(report: dict[str, Any]) -> None:
+def check_ranges(report: dict[str, Any], discrete: bool = True) -> None:
     assert math.isfinite(report["q_return_corr"]) and abs(report["q_return_corr"]) <= 1.0
     assert math.isfinite(report["mean_q"]) and math.isfinite(report["mean_return"])
     for key in ("actor_input_std", "actor_input_mean_abs", "critic_input_std", "critic_input_mean_abs"):
         assert report[key] >= 0.0
     assert report["actor_input_std"] > 0.0  # the inputs differ between states
+    # Discrete actions: the critics' Q of an agent's own actions differ; continuous ones have no gap.
+    assert report["action_gap"] > 0.0 if discrete else math.isnan(report["action_gap"])
     # The critics read every agent's actor input side by side.
     assert report["critic_input_dim"] == len(report["agents"]) * report["actor_input_dim"]
 
@@ -130,7 +132,7 @@ def test_continuous_actions(tmp_path: Path) -> None:
     hyperparams = {**TINY["masac"], "continuous": True}
     run = train("masac", "pistonball_5", episodes=2, hyperparams=hyperparams, log_folder=tmp_path, progress_bar=False)
     report = probe(run, episodes=2, steps=0)
-    check_ranges(report)
+    check_ranges(report, discrete=False)
     # With --steps 0 exactly --episodes episodes are played, and section 1 uses them all.
     assert report["episodes_played"] == 2 and report["q_return_rows"] == 5 * report["steps_played"]
     assert report["r2"] is not None

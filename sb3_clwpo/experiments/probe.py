@@ -7,7 +7,9 @@ run's env settings (``config.yml``), runs the model's networks over each whole e
 1. Q-return correlation: the first critic's ``Q(s_t, a_t)`` of the actions taken, for every agent and step of
    the first ``episodes`` episodes, against the discounted return that followed,
    ``G_t = sum_k gamma^k r_{t+1+k}`` (rewards only: the soft Q also counts entropy bonuses, and time-limit
-   ends are not bootstrapped), as ``corr(Q, G)`` over all agents and rows, with the means of both;
+   ends are not bootstrapped), as ``corr(Q, G)`` over all agents and rows, with the means of both, and for
+   discrete actions the action gap ``max_a Q - min_a Q`` of each agent's own actions (the first critic's),
+   averaged over those rows: whether the critics rank actions at all;
 2. between-state spread of the actor's input and of the critics' input: the std over states of each
    dimension, averaged over dimensions (and agents), with the mean ``|value|`` per dimension for scale;
 3. ridge R^2 of the task's decision variables (``probe_state``) from the encoder output, the actor's input
@@ -68,6 +70,7 @@ class Inputs(NamedTuple):
     actor_input: np.ndarray  # (T, n, F)
     critic_input: np.ndarray  # (T, n * F)
     q: np.ndarray  # (T, n)
+    gap: np.ndarray  # (T, n) max_a Q - min_a Q of the own actions; nan for continuous actions
 
 
 def algos_of(classes: Sequence[str]) -> list[str]:
@@ -168,14 +171,19 @@ def play(model: BaseAlgorithm, env: MultiAgentVecEnv, episodes: int, steps: int,
     return played
 
 
-def _taken_q(model: BaseAlgorithm, state: th.Tensor, actions: th.Tensor) -> th.Tensor:
-    """The first critic's ``Q(s_t, a_t)`` of the actions taken: ``(T, D), (T, n[, A]) -> (T, n)``."""
+def _taken_q(model: BaseAlgorithm, state: th.Tensor, actions: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
+    """
+    The first critic's ``Q(s_t, a_t)`` of the actions taken and its action gap: ``(T, D), (T, n[, A]) -> 2 x (T, n)``.
+
+    The gap (``max_a Q - min_a Q`` over each agent's own actions) is nan for continuous actions.
+    """
     policy: Any = model.policy
     encoded = policy.head.encode(actions)
     if isinstance(model.action_space, spaces.Box):
-        return policy.q_values(state, encoded, own_actions=encoded)[0].squeeze(-1)
+        q_taken = policy.q_values(state, encoded, own_actions=encoded)[0].squeeze(-1)
+        return q_taken, th.full_like(q_taken, float("nan"))
     q = policy.q_values(state, encoded)[0]  # (T, n, n_actions)
-    return q.gather(-1, actions.long().unsqueeze(-1)).squeeze(-1)
+    return q.gather(-1, actions.long().unsqueeze(-1)).squeeze(-1), q.max(-1).values - q.min(-1).values
 
 
 @th.no_grad()
@@ -193,8 +201,8 @@ def clwpo_inputs(model: BaseAlgorithm, episode: Episode) -> Inputs:
         posterior = policy.representation.observe(obs, prev.unsqueeze(0), is_first)
     features = policy.representation.features(posterior.hidden, posterior.local_mean, posterior.embed)[0]  # (T, n, F)
     critic = features.flatten(-2)
-    q = _taken_q(model, critic, actions)
-    return Inputs(*(x.float().cpu().numpy().astype(np.float64) for x in (posterior.embed[0], features, critic, q)))
+    q, gap = _taken_q(model, critic, actions)
+    return Inputs(*(x.float().cpu().numpy().astype(np.float64) for x in (posterior.embed[0], features, critic, q, gap)))
 
 
 @th.no_grad()
@@ -204,9 +212,9 @@ def masac_inputs(model: BaseAlgorithm, episode: Episode, chunk: int = 512) -> In
     obs = th.as_tensor(episode.obs, device=policy.device)
     features = th.cat([policy.encode(part) for part in obs.split(chunk)])  # (T, n, F)
     critic = features.flatten(-2)
-    q = _taken_q(model, critic, th.as_tensor(episode.actions, device=policy.device))
-    arrays = [x.float().cpu().numpy().astype(np.float64) for x in (features, critic, q)]
-    return Inputs(arrays[0], arrays[0], arrays[1], arrays[2])
+    q, gap = _taken_q(model, critic, th.as_tensor(episode.actions, device=policy.device))
+    arrays = [x.float().cpu().numpy().astype(np.float64) for x in (features, critic, q, gap)]
+    return Inputs(arrays[0], *arrays)
 
 
 def discounted_returns(rewards: np.ndarray, gamma: float) -> np.ndarray:
@@ -310,6 +318,7 @@ def probe(
         "q_return_rows": int(q.size),
         "q_return_corr": correlation(q, g),
         "mean_q": float(q.mean()),
+        "action_gap": float(np.concatenate([x.gap for x in inputs[:episodes]]).mean()),
         "mean_return": float(g.mean()),
         "encoder_dim": int(inputs[0].encoder.shape[-1]),
         "actor_input_dim": int(actor.shape[-1]),
@@ -347,7 +356,7 @@ def format_report(report: Mapping[str, Any]) -> str:
         f"   gamma {report['gamma']:.3f}; temperatures alpha mean {_num(alpha.mean())} "
         f"(min {_num(alpha.min())}, max {_num(alpha.max())})",
         f"   corr(Q, G) {_num(report['q_return_corr'])} | mean Q {_num(report['mean_q'])} | "
-        f"mean G {_num(report['mean_return'])}",
+        f"mean G {_num(report['mean_return'])} | action gap (max_a Q - min_a Q) {_num(report['action_gap'])}",
         "   (G sums rewards only: the soft Q also counts entropy bonuses; time-limit ends are not bootstrapped)",
         "",
         "2. Between-state spread of the inputs (std over states per dimension, averaged over dimensions and agents)",
