@@ -194,6 +194,11 @@ def soft_actor_loss(
     return -soft_state_value(q_pi, ent_coef, sample.log_prob), -sample.log_prob, q_pi.detach()
 
 
+def action_gaps(q_values: th.Tensor) -> th.Tensor:
+    """``max_a Q - min_a Q`` over the last (own-action) dimension: ``(..., A) -> (...)``."""
+    return q_values.max(dim=-1).values - q_values.min(dim=-1).values
+
+
 def action_gap(q_values: th.Tensor, weights: th.Tensor) -> float:
     """
     How far the critics rank agent ``i``'s own actions apart: the weighted mean of ``max_a Q - min_a Q``.
@@ -207,8 +212,7 @@ def action_gap(q_values: th.Tensor, weights: th.Tensor) -> float:
     """
     if q_values.dim() < 3:
         return float("nan")
-    gap = q_values.max(dim=-1).values - q_values.min(dim=-1).values
-    return float((gap * weights).sum() / weights.sum().clamp(min=1.0))
+    return float((action_gaps(q_values) * weights).sum() / weights.sum().clamp(min=1.0))
 
 
 def temperature_loss(log_ent_coef: th.Tensor, entropy: th.Tensor, target_entropy: float) -> th.Tensor:

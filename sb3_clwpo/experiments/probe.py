@@ -41,6 +41,7 @@ from gymnasium import spaces
 from stable_baselines3.common.base_class import BaseAlgorithm
 
 from sb3_clwpo.common.env_util import make_vec_env
+from sb3_clwpo.common.soft_actor_critic import action_gaps
 from sb3_clwpo.common.vec_env import MultiAgentVecEnv
 from sb3_clwpo.experiments import runs
 from sb3_clwpo.experiments.config import split_hyperparams
@@ -183,7 +184,7 @@ def _taken_q(model: BaseAlgorithm, state: th.Tensor, actions: th.Tensor) -> tupl
         q_taken = policy.q_values(state, encoded, own_actions=encoded)[0].squeeze(-1)
         return q_taken, th.full_like(q_taken, float("nan"))
     q = policy.q_values(state, encoded)[0]  # (T, n, n_actions)
-    return q.gather(-1, actions.long().unsqueeze(-1)).squeeze(-1), q.max(-1).values - q.min(-1).values
+    return q.gather(-1, actions.long().unsqueeze(-1)).squeeze(-1), action_gaps(q)
 
 
 @th.no_grad()
