@@ -13,9 +13,11 @@ import pandas as pd
 import pytest
 import yaml
 
+from sb3_clwpo import CLWPO, make_vec_env
 from sb3_clwpo.common.callbacks import EPISODE_LOG_FIELDS
+from sb3_clwpo.experiments import checkpoint, runs
 from sb3_clwpo.experiments import iqm as iqm_module
-from sb3_clwpo.experiments import runs
+from sb3_clwpo.experiments import train as train_module
 from sb3_clwpo.experiments.__main__ import main, parse_marks
 from sb3_clwpo.experiments.config import parse_overrides, resolve_hyperparams, split_hyperparams
 from sb3_clwpo.experiments.iqm import bootstrap_iqm, iqm_interval
@@ -189,6 +191,68 @@ def test_shipped_protocols() -> None:
     pilot = load_sweep("cpu_pilot")
     assert [(job.algo, job.task, job.seed) for job in pilot] == [(job.algo, job.task, job.seed) for job in cpu[:10]]
     assert {job.episodes for job in pilot} == {300}
+
+
+class Cut(Exception):
+    """Stands for the machine going away in the middle of a run."""
+
+
+@pytest.mark.parametrize("algo", ["clwpo", "ppo"])
+def test_cut_off_run_resumes_from_its_checkpoint(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, algo: str) -> None:
+    save = checkpoint.RunCheckpoint.save
+
+    def save_until_cut(self: checkpoint.RunCheckpoint) -> None:
+        # Cut at the third episode's end, before its checkpoint: episode 3 is logged but not checkpointed.
+        if self.counter.n_episodes >= 3:
+            raise Cut
+        save(self)
+
+    overrides = as_overrides(TINY[algo])
+    run = {"seed": 1, "episodes": 5, "hyperparams": overrides, "log_folder": tmp_path, "checkpoint_minutes": 1e-9}
+    with monkeypatch.context() as patch:
+        patch.setattr(checkpoint.RunCheckpoint, "save", save_until_cut)
+        with pytest.raises(Cut):
+            train(algo, "pistonball_5", **run)
+    path = runs.run_dir(tmp_path, algo, "pistonball_5", 1)
+    state = checkpoint.load_checkpoint(path)
+    assert state is not None and (state.episodes, state.resumes) == (2, 0) and not runs.is_finished(path)
+    assert len(pd.read_csv(path / "episodes.csv")) == 3
+    cut_rows = pd.read_csv(path / "episodes.csv").iloc[:2]
+    assert state.timesteps == cut_rows["env_steps"].iloc[-1]
+    # Another configuration of the same folder does not resume from it.
+    config = yaml.safe_load((path / "config.yml").read_text())
+    assert train_module._resumable(path, config, overwrite=False) is not None
+    assert train_module._resumable(path, {**config, "episodes": 6}, overwrite=False) is None
+    assert train_module._resumable(path, config, overwrite=True) is None
+    if algo == "clwpo":
+        # The replay buffer comes back, and the new envs' first observations start episodes in it.
+        env = make_vec_env("pistonball_5", seed=0, n_envs=1, frame_stack=2, image_size=36, max_cycles=15)
+        model = checkpoint.restore_model(CLWPO, path, env, seed=checkpoint.resumed_seed(1, 1))
+        assert model._last_obs is None and model.num_timesteps == state.timesteps
+        assert model.replay_buffer.size() > 0 and model.replay_buffer.needs_first_row.all()
+        env.close()
+
+    train(algo, "pistonball_5", **run)
+    assert runs.is_finished(path) and not (path / "checkpoint").exists()
+    done = yaml.safe_load((path / "done").read_text())
+    assert (done["episodes"], done["resumes"]) == (5, 1)
+    episodes = pd.read_csv(path / "episodes.csv")
+    assert list(episodes["episode"]) == [1, 2, 3, 4, 5]
+    pd.testing.assert_frame_equal(episodes.iloc[:2], cut_rows)  # what the checkpoint saw is kept as it was
+    assert episodes["env_steps"].is_monotonic_increasing and episodes["wall_seconds"].is_monotonic_increasing
+    assert episodes["env_steps"].iloc[2] > state.timesteps  # the resumed part counts on from the checkpoint
+    assert done["wall_seconds"] >= episodes["wall_seconds"].iloc[-1] - 0.05  # rounded to 0.1 s
+    # One progress.csv with both parts, the first cut at the checkpoint.
+    assert [p.name for p in (path / "tb").glob("progress*.csv")] == ["progress.csv"]
+    progress = pd.read_csv(path / "tb" / "progress.csv")
+    assert progress["time/total_timesteps"].dropna().is_monotonic_increasing
+    evaluations = np.load(path / "evaluations.npz")
+    assert np.all(np.diff(evaluations["timesteps"]) > 0) and evaluations["timesteps"][-1] == episodes["env_steps"].iloc[-1]
+
+
+def test_checkpoint_arguments_are_checked(tmp_path: Path) -> None:
+    with pytest.raises(ValueError, match="checkpoint_minutes must be >= 0"):
+        train("masac", "pistonball_5", episodes=1, log_folder=tmp_path, checkpoint_minutes=-1)
 
 
 def test_sweep_skips_finished_runs_and_restarts_cut_off_ones(tmp_path: Path) -> None:

@@ -74,6 +74,7 @@ def _train(args: argparse.Namespace) -> int:
         progress_bar=args.progress_bar,
         overwrite=args.overwrite,
         verbose=args.verbose,
+        checkpoint_minutes=args.checkpoint_minutes,
     )
     return 0
 
@@ -169,6 +170,12 @@ def make_parser() -> argparse.ArgumentParser:
     train.add_argument("--progress-bar", action=argparse.BooleanOptionalAction, default=None, help="default: on in a terminal")
     train.add_argument("--overwrite", action="store_true", help="train again even if the run is finished")
     train.add_argument("--verbose", type=int, default=0, help="SB3 verbosity")
+    train.add_argument(
+        "--checkpoint-minutes",
+        type=float,
+        default=15.0,
+        help="checkpoint the run every this many minutes of training, so that a cut-off run resumes (0: never)",
+    )
     train.set_defaults(handler=_train)
 
     sweep = commands.add_parser("sweep", help="run algorithms x tasks x seeds from a sweep file; finished runs are skipped")

@@ -14,8 +14,8 @@ skipped before the backend sees them), and ``train`` itself deletes a folder lef
 - **Workers that die.** A task whose worker or node dies (``WorkerCrashedError``, ``NodeDiedError``, Ray's
   out-of-memory killer, ...) and a ``train`` killed by a signal are resubmitted, up to ``max_attempts``
   attempts in all. Resubmitting is safe because of the ``done`` rule: a retry of a run that finished
-  skips it, a retry of a run that was cut off starts it from scratch. A ``train`` that exits with an error
-  is reported failed at once: running it again would fail the same way.
+  skips it, a retry of a run that was cut off resumes it from its last checkpoint (or starts it again). A
+  ``train`` that exits with an error is reported failed at once: running it again would fail the same way.
 - **No orphans.** The ``train`` subprocess is killed by the kernel when its worker dies (Linux's
   ``PR_SET_PDEATHSIG``), so a retry never shares a run folder with a training left over from the
   previous attempt.

@@ -14,7 +14,8 @@ Without ``groups`` the file itself is the one group (it then needs ``algos`` and
 seed by seed (every algorithm and task on seed 0 first), so a sweep stopped half-way has comparable runs.
 
 Resumable: a run whose folder has its ``done`` marker is skipped; any other run is given to the backend,
-and ``train`` deletes a folder left by a run that was cut off and starts it from scratch.
+and ``train`` resumes a run that was cut off from its last checkpoint (written every 15 minutes of training),
+or starts it again when it has none.
 
 Backends implement ``Backend.run(jobs, log_folder)``. ``LocalBackend`` runs ``train`` subprocesses on
 this machine, one at a time by default (the 2-core machines cannot run two trainings without slowing

@@ -2,9 +2,9 @@
 ``train``: one run of an algorithm on a task for a number of team episodes, into its own run folder.
 
 The run folder and its files are described in ``sb3_clwpo.experiments.runs``. A run whose folder has a
-``done`` marker is not run again (unless ``overwrite``); a folder without it is a run that was cut off,
-and it is deleted and the run restarts from scratch (models and replay buffers are not checkpointed,
-so there is nothing sound to resume from).
+``done`` marker is not run again (unless ``overwrite``). A folder without it is a run that was cut off: it
+resumes from its last checkpoint (``sb3_clwpo.experiments.checkpoint``, written every ``checkpoint_minutes``
+of training) when it has one for the same configuration, and is deleted and started again otherwise.
 
 Training stops after ``episodes`` team episodes (with several env copies, copies finishing on the same
 step can add a few more); the timestep budget given to ``learn`` is never reached.
@@ -16,7 +16,6 @@ import platform
 import shlex
 import shutil
 import sys
-import time
 import warnings
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -36,7 +35,7 @@ from sb3_clwpo.common.callbacks import StopTrainingOnTeamEpisodes, TeamEpisodeLo
 from sb3_clwpo.common.env_util import make_vec_env
 from sb3_clwpo.common.evaluation import TeamEvalCallback, evaluate_team_policy
 from sb3_clwpo.common.tasks import TASKS
-from sb3_clwpo.experiments import runs
+from sb3_clwpo.experiments import checkpoint, runs
 from sb3_clwpo.experiments.config import parse_overrides, resolve_hyperparams, split_hyperparams
 from sb3_clwpo.experiments.parameter_sharing import SharedPolicyEpisodeLogger, make_parameter_sharing_env
 from sb3_clwpo.experiments.progress import EpisodeProgressBar
@@ -71,6 +70,21 @@ def _prepare_folder(path: Path, overwrite: bool) -> bool:
         shutil.rmtree(path)
     path.mkdir(parents=True)
     return True
+
+
+def _resumable(path: Path, config: Mapping[str, Any], overwrite: bool) -> checkpoint.CheckpointState | None:
+    """The checkpoint of a cut-off run of this very configuration (algorithm, task, seed, episodes, hyperparameters)."""
+    if overwrite or runs.is_finished(path) or not (path / runs.CONFIG).exists():
+        return None
+    state = checkpoint.load_checkpoint(path)
+    if state is None:
+        return None
+    saved = yaml.safe_load((path / runs.CONFIG).read_text())
+    keys = ("algo", "task", "seed", "episodes", "hyperparams")
+    if any(saved.get(key) != config[key] for key in keys):
+        print(f"{path} holds a checkpoint of another configuration; deleting it and starting again.", file=sys.stderr)
+        return None
+    return state
 
 
 def _final_evaluation(callback: TeamEvalCallback, model: BaseAlgorithm) -> None:
@@ -128,6 +142,7 @@ def train(
     progress_bar: bool | None = None,
     overwrite: bool = False,
     verbose: int = 0,
+    checkpoint_minutes: float = 15.0,
 ) -> Path:
     """
     Train ``algo`` on ``task`` for ``episodes`` team episodes and write its run folder (see the module docstring).
@@ -141,10 +156,14 @@ def train(
     :param progress_bar: Show an episode progress bar (None: when stderr is a terminal)
     :param overwrite: Train again even if the run is finished
     :param verbose: SB3 verbosity of the model (1: SB3's log table on stdout too)
+    :param checkpoint_minutes: Write the run's checkpoint every this many minutes of training, so that a run cut off
+        resumes from it (0: no checkpoints; a cut-off run then starts again)
     :return: The run folder
     """
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}.")
+    if checkpoint_minutes < 0:
+        raise ValueError(f"checkpoint_minutes must be >= 0 (0: no checkpoints), got {checkpoint_minutes}.")
     if task not in TASKS:
         raise ValueError(f"Unknown task {task!r}. Known tasks: {sorted(TASKS)}.")
     spec = get_spec(algo)
@@ -159,10 +178,7 @@ def train(
     check_algo_kwargs(spec, algo_kwargs)
 
     path = runs.run_dir(log_folder, algo, task, seed)
-    if not _prepare_folder(path, overwrite):
-        print(f"{path} is finished; skipping it (pass --overwrite to train again).")
-        return path
-    config = {
+    config: dict[str, Any] = {
         "algo": algo,
         "task": task,
         "seed": seed,
@@ -175,9 +191,21 @@ def train(
             "python": platform.python_version(),
         },
     }
-    (path / runs.CONFIG).write_text(yaml.safe_dump(config, sort_keys=False))
-    command = runs.train_command(algo, task, seed, episodes, log_folder, overrides)
-    (path / runs.COMMAND).write_text(shlex.join(command) + "\n")
+    state = _resumable(path, config, overwrite)
+    if state is None:
+        if not _prepare_folder(path, overwrite):
+            print(f"{path} is finished; skipping it (pass --overwrite to train again).")
+            return path
+        (path / runs.CONFIG).write_text(yaml.safe_dump(config, sort_keys=False))
+        command = runs.train_command(algo, task, seed, episodes, log_folder, overrides)
+        (path / runs.COMMAND).write_text(shlex.join(command) + "\n")
+        resumes = 0
+    else:
+        resumes = state.resumes + 1
+        print(f"{path}: resuming from its checkpoint at episode {state.episodes} ({state.timesteps} steps).", file=sys.stderr)
+        checkpoint.truncate_episode_log(path / runs.EPISODES, state.episodes)
+        checkpoint.set_aside_progress(path / runs.TENSORBOARD, state.resumes, state.timesteps)
+    run_seed = checkpoint.resumed_seed(seed, resumes)
 
     eval_env_kwargs = {key: value for key, value in env_kwargs.items() if key not in ("n_envs", "num_cpus")}
     csv_path = str(path / runs.EPISODES)
@@ -188,40 +216,59 @@ def train(
         counter: SharedPolicyEpisodeLogger | TeamEpisodeLogger
         callbacks: list[BaseCallback]
         if spec.parameter_sharing:
-            env, n_agents = make_parameter_sharing_env(task, seed=seed, **env_kwargs)
+            env, n_agents = make_parameter_sharing_env(task, seed=run_seed, **env_kwargs)
             counter = SharedPolicyEpisodeLogger(csv_path, n_agents, max_episodes=episodes)
             callbacks = [counter]
         else:
-            env = make_vec_env(task, seed=seed, **env_kwargs)
+            env = make_vec_env(task, seed=run_seed, **env_kwargs)
             counter = TeamEpisodeLogger(csv_path, max_episodes=episodes)
-            callbacks = [counter, StopTrainingOnTeamEpisodes(episodes)]
-        model = spec.make_model(env, algo_kwargs, seed=seed, verbose=verbose)
-        config["effective_settings"] = effective_settings(model)
-        (path / runs.CONFIG).write_text(yaml.safe_dump(config, sort_keys=False))
+            stop = StopTrainingOnTeamEpisodes(episodes)
+            callbacks = [counter, stop]
+        if state is None:
+            model = spec.make_model(env, algo_kwargs, seed=seed, verbose=verbose)
+            config["effective_settings"] = effective_settings(model)
+            (path / runs.CONFIG).write_text(yaml.safe_dump(config, sort_keys=False))
+        else:
+            model = checkpoint.restore_model(spec.load_class(), path, env, run_seed)
+            # The callbacks count on from the checkpoint (the logger's wall-clock column included).
+            counter.n_episodes, counter._t_start = state.episodes, state.wall_seconds
+            if not spec.parameter_sharing:
+                stop.n_episodes = state.episodes
         formats = (["stdout"] if verbose >= 1 else []) + _logger_formats()
         model.set_logger(configure(str(path / runs.TENSORBOARD), formats))
         eval_callback = TeamEvalCallback(eval_env, log_path=str(path), verbose=0, **eval_kwargs)
+        if state is not None:
+            checkpoint.restore_evaluations(eval_callback, state)
         callbacks.append(eval_callback)
+        if checkpoint_minutes > 0:
+            callbacks.append(checkpoint.RunCheckpoint(path, counter, eval_callback, 60.0 * checkpoint_minutes, resumes))
         if sys.stderr.isatty() if progress_bar is None else progress_bar:
             callbacks.append(EpisodeProgressBar(counter, episodes, description=f"{algo} {task} seed {seed}"))
-        start = time.time()
         with warnings.catch_warnings():
             # SB3 warns when the training and evaluation envs differ in type, which the parameter-sharing
             # reference does by design (SuperSuit's vec env vs MultiAgentVecEnv, same observations).
             warnings.filterwarnings("ignore", message="Training and eval env are not of the same type")
-            model.learn(UNREACHABLE_TIMESTEPS, callback=CallbackList(callbacks))
+            model.learn(UNREACHABLE_TIMESTEPS, callback=CallbackList(callbacks), reset_num_timesteps=state is None)
         if counter.n_episodes < episodes:
             raise RuntimeError(
                 f"Training ended after {counter.n_episodes} of {episodes} episodes; the run is not marked done."
             )
-        wall_seconds = time.time() - start
+        # The episode loggers keep the elapsed training time (all parts of a resumed run) when training ends.
+        wall_seconds = counter._t_start
         _final_evaluation(eval_callback, model)
         model.save(str(path / runs.MODEL))
     finally:
         for vec_env in (env, eval_env):
             if vec_env is not None:
                 vec_env.close()
-    summary = {"episodes": counter.n_episodes, "env_steps": int(model.num_timesteps), "wall_seconds": round(wall_seconds, 1)}
+    checkpoint.merge_progress(path / runs.TENSORBOARD)
+    shutil.rmtree(path / checkpoint.CHECKPOINT, ignore_errors=True)
+    summary = {
+        "episodes": counter.n_episodes,
+        "env_steps": int(model.num_timesteps),
+        "wall_seconds": round(wall_seconds, 1),
+        "resumes": resumes,
+    }
     # Written last: its presence is what marks the run finished.
     (path / runs.DONE).write_text(yaml.safe_dump(summary, sort_keys=False))
     print(
