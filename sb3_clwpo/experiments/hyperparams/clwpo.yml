@@ -26,7 +26,12 @@ pistonball_6:
 pistonball:
   env:
     max_cycles: 125
+# Pong's critics rank the actions only at MASAC's update rate and temperatures (docs/experiments.md, screens
+# 28-39): one update per env step, temperatures learning at the actors' rate towards 0.89 log 3.
 cooperative_pong:
+  train_freq: 1
+  target_entropy: 0.9778
+  ent_coef_learning_rate: null
   env:
     max_cycles: 900
 pursuit:

@@ -15,6 +15,9 @@ hyperparams:
   eval:
     eval_freq: 2000
     n_eval_episodes: 4
+  train_freq: 1
+  target_entropy: 0.9778
+  ent_coef_learning_rate: null
 versions:
   sb3_clwpo: 0.2.0a0
   stable_baselines3: 2.9.2
@@ -30,7 +33,7 @@ effective_settings:
   value_tau: 0.02
   gamma: 0.99
   lam: 0.95
-  train_freq: 'TrainFreq(frequency=4, unit=<TrainFrequencyUnit.STEP: ''step''>)'
+  train_freq: 'TrainFreq(frequency=1, unit=<TrainFrequencyUnit.STEP: ''step''>)'
   gradient_steps: 1
   rollout_length: adaptive
   rollout_k: 5
@@ -46,8 +49,8 @@ effective_settings:
   error_decay: 0.99
   critic_representation_weight: 1.0
   ent_coef: auto
-  ent_coef_learning_rate: 0.003
-  target_entropy: auto
+  ent_coef_learning_rate: null
+  target_entropy: 0.9778
   action_noise: null
   replay_buffer_class: <class 'sb3_clwpo.common.buffers.MultiAgentSequenceReplayBuffer'>
   replay_buffer_kwargs:
