@@ -214,6 +214,8 @@ def test_cut_off_run_resumes_from_its_checkpoint(tmp_path: Path, monkeypatch: py
         with pytest.raises(Cut):
             train(algo, "pistonball_5", **run)
     path = runs.run_dir(tmp_path, algo, "pistonball_5", 1)
+    # A cut between the checkpoint's two renames leaves only the previous one: it is used.
+    (path / "checkpoint").rename(path / "checkpoint.previous")
     state = checkpoint.load_checkpoint(path)
     assert state is not None and (state.episodes, state.resumes) == (2, 0) and not runs.is_finished(path)
     assert len(pd.read_csv(path / "episodes.csv")) == 3
@@ -233,7 +235,7 @@ def test_cut_off_run_resumes_from_its_checkpoint(tmp_path: Path, monkeypatch: py
         env.close()
 
     train(algo, "pistonball_5", **run)
-    assert runs.is_finished(path) and not (path / "checkpoint").exists()
+    assert runs.is_finished(path) and not (path / "checkpoint").exists() and not (path / "checkpoint.previous").exists()
     done = yaml.safe_load((path / "done").read_text())
     assert (done["episodes"], done["resumes"]) == (5, 1)
     episodes = pd.read_csv(path / "episodes.csv")

@@ -5,8 +5,9 @@ A run of 1K cooperative-pong episodes can outlast the machine it started on (a C
 node). ``RunCheckpoint`` writes ``<run>/checkpoint/`` at the first team-episode end after every
 ``every_seconds`` of training: the model (SB3's ``save``), its replay buffer (SB3's ``save_replay_buffer``, for
 off-policy algorithms) and ``state.yml`` with the episode count, timesteps, elapsed wall-clock and the
-evaluations so far. Each checkpoint is written beside the last one and swapped in by a rename, and ``state.yml``
-is written last: a checkpoint without it is not one. ``train`` reads it back with ``load_checkpoint``.
+evaluations so far. Each checkpoint is written beside the last one and swapped in by renames, the previous one
+deleted last, and ``state.yml`` is written last: a checkpoint without it is not one. ``train`` reads it back
+with ``load_checkpoint``.
 
 What a resumed run does differently from an uninterrupted one (so the two are not identical for a seed): the
 env copies start new episodes (the episodes in progress at the checkpoint are dropped, and so are the
@@ -31,6 +32,7 @@ from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from sb3_clwpo.common.evaluation import TeamEvalCallback
 
 CHECKPOINT = "checkpoint"
+PREVIOUS = "checkpoint.previous"
 STATE = "state.yml"
 MODEL = "model.zip"
 REPLAY_BUFFER = "replay_buffer.pkl"
@@ -105,17 +107,30 @@ class RunCheckpoint(BaseCallback):
             evaluations,
         )
         (partial / STATE).write_text(yaml.safe_dump(state._asdict(), sort_keys=False))
-        shutil.rmtree(final, ignore_errors=True)
+        # Two renames, the previous checkpoint deleted last: a cut at any point leaves a complete one.
+        previous = self.run_dir / PREVIOUS
+        shutil.rmtree(previous, ignore_errors=True)
+        if final.exists():
+            os.replace(final, previous)
         os.replace(partial, final)
+        shutil.rmtree(previous, ignore_errors=True)
         self._last, self._last_episodes = time.time(), self.counter.n_episodes
+
+
+def checkpoint_folder(run_dir: Path) -> Path | None:
+    """The run's complete checkpoint folder: ``checkpoint/``, or the previous one if a cut fell between the renames."""
+    for name in (CHECKPOINT, PREVIOUS):
+        if (Path(run_dir) / name / STATE).exists():
+            return Path(run_dir) / name
+    return None
 
 
 def load_checkpoint(run_dir: Path) -> CheckpointState | None:
     """The checkpoint's state, or None when the run folder has no complete checkpoint."""
-    path = Path(run_dir) / CHECKPOINT / STATE
-    if not path.exists():
+    folder = checkpoint_folder(run_dir)
+    if folder is None:
         return None
-    return CheckpointState(**yaml.safe_load(path.read_text()))
+    return CheckpointState(**yaml.safe_load((folder / STATE).read_text()))
 
 
 def restore_model(model_class: type[BaseAlgorithm], run_dir: Path, env: Any, seed: int) -> BaseAlgorithm:
@@ -127,7 +142,9 @@ def restore_model(model_class: type[BaseAlgorithm], run_dir: Path, env: Any, see
     :param env: The (new) training env
     :param seed: Seed of the model's generators from here on (``resumed_seed``)
     """
-    folder = Path(run_dir) / CHECKPOINT
+    folder = checkpoint_folder(run_dir)
+    if folder is None:
+        raise FileNotFoundError(f"{run_dir} has no complete checkpoint to resume from.")
     model = model_class.load(folder / MODEL, env=env)
     if isinstance(model, OffPolicyAlgorithm):
         model.load_replay_buffer(folder / REPLAY_BUFFER)

@@ -262,7 +262,8 @@ def train(
             if vec_env is not None:
                 vec_env.close()
     checkpoint.merge_progress(path / runs.TENSORBOARD)
-    shutil.rmtree(path / checkpoint.CHECKPOINT, ignore_errors=True)
+    for name in (checkpoint.CHECKPOINT, checkpoint.PREVIOUS):
+        shutil.rmtree(path / name, ignore_errors=True)
     summary = {
         "episodes": counter.n_episodes,
         "env_steps": int(model.num_timesteps),
