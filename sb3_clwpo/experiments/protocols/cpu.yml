@@ -13,7 +13,10 @@
 # its pilot runs took 1.0-1.8 s per episode at the end, so 1000 episodes fit in about 45 minutes while
 # the mean episode stays under about 150 steps, and take longer when a policy plays that well.
 # Measured at 1000 episodes (seed 0, benchmarks/results/cpu): MASAC 2150 s, CLWPO 972 s, PPO 305 s on
-# pistonball_5; CLWPO 1396 s on cooperative_pong. MAPPO's and MAMBA's times come from their `cpu_pilot` runs.
+# pistonball_5; CLWPO 1396 s on cooperative_pong (bf16), 2779 s in fp32 (AVX2-only EPYC) at one update per four
+# env steps. At pong's current setting (one update per env step, hyperparams/clwpo.yml) its 300-episode screen took
+# 2409 s in fp32, so 1000 episodes take about 3.7 hours there: `train` checkpoints every 15 minutes and a cut-off run
+# resumes. MAPPO's and MAMBA's times come from their `cpu_pilot` runs.
 episodes: 1000
 seeds: [0, 1, 2]
 algos: [clwpo, masac, ppo, mappo, mamba]
