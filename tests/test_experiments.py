@@ -234,8 +234,17 @@ def test_cut_off_run_resumes_from_its_checkpoint(tmp_path: Path, monkeypatch: py
         assert model.replay_buffer.size() > 0 and model.replay_buffer.needs_first_row.all()
         env.close()
 
-    train(algo, "pistonball_5", **run)
-    assert runs.is_finished(path) and not (path / "checkpoint").exists() and not (path / "checkpoint.previous").exists()
+    saved_at: list[int] = []
+
+    def recorded_save(self: checkpoint.RunCheckpoint) -> None:
+        saved_at.append(self.counter.n_episodes)
+        save(self)
+
+    with monkeypatch.context() as patch:
+        patch.setattr(checkpoint.RunCheckpoint, "save", recorded_save)
+        train(algo, "pistonball_5", **run)
+    assert saved_at == [3, 4]  # at every episode end after the resume but the last, where training stops
+    assert runs.is_finished(path) and not any((path / name).exists() for name in checkpoint.FOLDERS)
     done = yaml.safe_load((path / "done").read_text())
     assert (done["episodes"], done["resumes"]) == (5, 1)
     episodes = pd.read_csv(path / "episodes.csv")

@@ -32,7 +32,10 @@ from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from sb3_clwpo.common.evaluation import TeamEvalCallback
 
 CHECKPOINT = "checkpoint"
+PARTIAL = "checkpoint.partial"
 PREVIOUS = "checkpoint.previous"
+# Every folder a checkpoint may leave in a run folder (a cut can fall while any of them exists).
+FOLDERS = (CHECKPOINT, PARTIAL, PREVIOUS)
 STATE = "state.yml"
 MODEL = "model.zip"
 REPLAY_BUFFER = "replay_buffer.pkl"
@@ -81,14 +84,17 @@ class RunCheckpoint(BaseCallback):
         self._last, self._last_episodes = time.time(), self.counter.n_episodes
 
     def _on_step(self) -> bool:
-        # Only at an episode end, so that the episode log and the checkpoint agree on what has been logged.
-        if self.counter.n_episodes > self._last_episodes and time.time() - self._last >= self.every_seconds:
+        # Only at an episode end, so that the episode log and the checkpoint agree on what has been logged; not at
+        # the last one, where training stops and the checkpoint would be deleted unread.
+        episodes, wanted = self.counter.n_episodes, self.counter.max_episodes
+        new_episode = episodes > self._last_episodes and (wanted is None or episodes < wanted)
+        if new_episode and time.time() - self._last >= self.every_seconds:
             self.save()
         return True
 
     def save(self) -> None:
         """Write the checkpoint now (beside the previous one, then swapped in)."""
-        final, partial = self.run_dir / CHECKPOINT, self.run_dir / f"{CHECKPOINT}.partial"
+        final, partial = self.run_dir / CHECKPOINT, self.run_dir / PARTIAL
         shutil.rmtree(partial, ignore_errors=True)
         partial.mkdir(parents=True)
         self.model.save(partial / MODEL)
@@ -189,8 +195,8 @@ def set_aside_progress(tb_dir: Path, resumes: int, timesteps: int) -> None:
     if not current.exists():
         return
     with open(current, newline="") as file:
-        rows = list(csv.DictReader(file))
-    fields = list(rows[0]) if rows else []
+        reader = csv.DictReader(file)
+        rows, fields = list(reader), list(reader.fieldnames or [])
     kept = [row for row in rows if not row.get("time/total_timesteps") or float(row["time/total_timesteps"]) <= timesteps]
     with open(progress_part(tb_dir, resumes), "w", newline="") as file:
         writer = csv.DictWriter(file, fieldnames=fields)

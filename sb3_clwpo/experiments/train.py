@@ -82,7 +82,7 @@ def _resumable(path: Path, config: Mapping[str, Any], overwrite: bool) -> checkp
     saved = yaml.safe_load((path / runs.CONFIG).read_text())
     keys = ("algo", "task", "seed", "episodes", "hyperparams")
     if any(saved.get(key) != config[key] for key in keys):
-        print(f"{path} holds a checkpoint of another configuration; deleting it and starting again.", file=sys.stderr)
+        print(f"{path} holds a checkpoint of another configuration: it is not resumed.", file=sys.stderr)
         return None
     return state
 
@@ -262,7 +262,7 @@ def train(
             if vec_env is not None:
                 vec_env.close()
     checkpoint.merge_progress(path / runs.TENSORBOARD)
-    for name in (checkpoint.CHECKPOINT, checkpoint.PREVIOUS):
+    for name in checkpoint.FOLDERS:
         shutil.rmtree(path / name, ignore_errors=True)
     summary = {
         "episodes": counter.n_episodes,
