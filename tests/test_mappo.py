@@ -201,6 +201,36 @@ def test_gradients_reach_only_their_own_network() -> None:
     assert not th.equal(before_actor[0], actor[0]) and not th.equal(before_value[0], value[0])
 
 
+def test_a_shared_encoder_learns_from_both_losses() -> None:
+    """``share_features_extractor``: one encoder, stepped with the actor, whose gradient holds the value loss too."""
+    kwargs = {**TINY_MAPPO, "policy_kwargs": {**TINY_MAPPO.get("policy_kwargs", {}), "share_features_extractor": True}}
+    model = MAPPO("CnnPolicy", tiny_env(), seed=0, **kwargs)
+    model.learn(ROLLOUT)
+    policy = model.policy
+    assert policy.value_encoder is None and not any(key.startswith("value_encoder") for key in policy.state_dict())
+    encoder, actor_head, value_head = (
+        list(m.parameters()) for m in (policy.actor_encoder, policy.actor_net, policy.value_net)
+    )
+    assert {id(p) for p in policy.actor_parameters()} == {id(p) for p in encoder + actor_head}
+    assert {id(p) for p in policy.value_parameters()} == {id(p) for p in value_head}
+    batch = next(model.rollout_buffer.get(16))
+    losses = minibatch_losses(policy, batch, 0.2, 0.2, (0.0, 1.0), True, 10.0, 0.01, 1.0)
+    actor_terms = losses["policy_gradient_loss"] + losses["entropy_loss"]
+    assert all(g is None for g in th.autograd.grad(actor_terms, value_head, retain_graph=True, allow_unused=True))
+    assert all(g is None for g in th.autograd.grad(losses["value_loss"], actor_head, retain_graph=True, allow_unused=True))
+    for loss in (actor_terms, losses["value_loss"]):  # both reach the shared encoder's first convolution
+        assert float(th.autograd.grad(loss, encoder[0], retain_graph=True)[0].abs().sum()) > 0
+    # The value reads the same features the actor does: the same numbers as the separate passes.
+    obs = batch.observations
+    with th.no_grad():
+        values, log_prob, _ = policy.evaluate_actions(obs, batch.actions)
+        th.testing.assert_close(values, policy.predict_values(obs))
+        th.testing.assert_close(log_prob, policy.distribution(obs).log_prob(batch.actions))
+    before = [p.detach().clone() for p in encoder]
+    model.train()
+    assert not th.equal(before[0], encoder[0])
+
+
 def test_departed_agents_are_masked_out_of_the_losses() -> None:
     env = make_vec_env(lambda: LeavingTeamEnv(max_cycles=5), n_envs=1, seed=0)
     model = MAPPO("MlpPolicy", env, n_steps=6, seed=0).learn(18)

@@ -10,8 +10,12 @@ Yu et al. 2022, "The Surprising Effectiveness of PPO in Cooperative Multi-Agent 
   env copy (each encoded by the value's own encoder and concatenated in agent order) and agent ``i``'s one-hot id,
   giving one value per agent: the paper's "CL" value input (the concatenation of the local observations; pixel
   envs provide no global state for its "EP"/"AS" inputs), made agent-specific by the id (Sec. 5.2);
-- actor and value are separate networks with separate optimizers (as the reference implementation), so the
-  policy loss never moves the value's weights and the value loss never moves the actor's.
+- by default actor and value are separate networks with separate optimizers (as the reference implementation),
+  so the policy loss never moves the value's weights and the value loss never moves the actor's;
+  ``share_features_extractor=True`` (SB3 PPO's default for images) gives them one encoder instead: each observation
+  is encoded once per pass, the actor reads its agent's features and the value the copy's concatenated features,
+  and the encoder learns from both losses (the value loss through ``vf_coef``). Half the convolutions of the
+  separate networks, which is most of a pixel update's cost (``benchmarks/throughput.py``).
 
 All per-agent modules are the package's agent-batched layers; ``share_agent_params=False`` gives each agent its
 own weights in the same single kernel call.
@@ -60,6 +64,8 @@ class MAPPOPolicy(MultiAgentPolicy):
     :param net_arch: Hidden sizes of the actor and value MLPs after the encoders (reference: two layers of 64)
     :param share_agent_params: One set of weights for all agents (MAPPO's parameter sharing); False gives each
         agent its own actor and value weights
+    :param share_features_extractor: One encoder for the actor and the value (SB3 PPO's default); False: each its own
+        (the reference's)
     :param ortho_init: Orthogonal initialisation (gain sqrt(2) for hidden layers, 0.01 for the action output,
         1 for the value output), as the reference and SB3's PPO
     :param log_std_init: Initial log standard deviation of the Gaussian (continuous actions)
@@ -80,6 +86,7 @@ class MAPPOPolicy(MultiAgentPolicy):
         features_dim: int = 256,
         net_arch: list[int] | None = None,
         share_agent_params: bool = True,
+        share_features_extractor: bool = False,
         ortho_init: bool = True,
         log_std_init: float = 0.0,
         mixed_precision: bool = False,
@@ -104,6 +111,7 @@ class MAPPOPolicy(MultiAgentPolicy):
         self.n_agents, self.features_dim = n_agents, features_dim
         self.net_arch = list(net_arch) if net_arch is not None else [64, 64]
         self.share_agent_params, self.ortho_init, self.log_std_init = share_agent_params, ortho_init, log_std_init
+        self.share_features_extractor = share_features_extractor
         self.mixed_precision = mixed_precision
         self.discrete = isinstance(action_space, spaces.Discrete)
         self.action_dim = int(action_space.n) if isinstance(action_space, spaces.Discrete) else int(action_space.shape[0])
@@ -113,10 +121,14 @@ class MAPPOPolicy(MultiAgentPolicy):
         n, shared, arch = self.n_agents, self.share_agent_params, self.net_arch
         self.register_buffer("agent_ids", th.eye(n), persistent=False)
         self.actor_encoder = make_agent_encoder(self.encoder_type, self.observation_space, n, self.features_dim, shared)
-        self.value_encoder = make_agent_encoder(self.encoder_type, self.observation_space, n, self.features_dim, shared)
+        # With a shared features extractor the value reads the actor's encoder: no module of its own, so the
+        # state dict holds one set of encoder weights and one optimizer steps them.
+        self.value_encoder: nn.Module | None = None
+        if not self.share_features_extractor:
+            self.value_encoder = make_agent_encoder(self.encoder_type, self.observation_space, n, self.features_dim, shared)
         if self.mixed_precision:
             # bf16 convolutions are fastest with channels_last weights on CPU (benchmarks/throughput.py).
-            for encoder in (self.actor_encoder, self.value_encoder):
+            for encoder in self._encoders():
                 encoder.to(memory_format=th.channels_last)  # type: ignore[call-overload]
         # Actor: own features + own id. Value: every agent's features of the copy + own id.
         self.actor_net = AgentMLP(n, self.features_dim + n, arch, self.action_dim, shared=shared)
@@ -125,7 +137,7 @@ class MAPPOPolicy(MultiAgentPolicy):
             # State-independent log-std, as the reference's DiagGaussian and SB3's PPO.
             self.log_std = nn.Parameter(th.full((1 if shared else n, self.action_dim), float(self.log_std_init)))
         if self.ortho_init:
-            for module in (self.actor_encoder, self.value_encoder, self.actor_net, self.value_net):
+            for module in (*self._encoders(), self.actor_net, self.value_net):
                 module.apply(lambda m: _orthogonal_init(m, math.sqrt(2)))
             last_actor, last_value = self.actor_net[-1], self.value_net[-1]
             _orthogonal_init(last_actor, 0.01)  # near-uniform initial policy
@@ -134,7 +146,10 @@ class MAPPOPolicy(MultiAgentPolicy):
         actor_params = [*self.actor_encoder.parameters(), *self.actor_net.parameters()]
         if not self.discrete:
             actor_params.append(self.log_std)
-        value_params = [*self.value_encoder.parameters(), *self.value_net.parameters()]
+        # The shared encoder steps (and is clipped) with the actor; its gradient holds both losses' terms.
+        value_params = [*self.value_net.parameters()]
+        if self.value_encoder is not None:
+            value_params = [*self.value_encoder.parameters(), *value_params]
         self.actor_optimizer = self.optimizer_class(actor_params, lr=lr_schedule(1), **self.optimizer_kwargs)  # type: ignore[call-arg]
         self.value_optimizer = self.optimizer_class(value_params, lr=lr_schedule(1), **self.optimizer_kwargs)  # type: ignore[call-arg]
 
@@ -145,19 +160,26 @@ class MAPPOPolicy(MultiAgentPolicy):
             features_dim=self.features_dim,
             net_arch=self.net_arch,
             share_agent_params=self.share_agent_params,
+            share_features_extractor=self.share_features_extractor,
             ortho_init=self.ortho_init,
             log_std_init=self.log_std_init,
             mixed_precision=self.mixed_precision,
         )
         return data
 
+    def _encoders(self) -> tuple[nn.Module, ...]:
+        """The distinct encoders: one when shared, the actor's and the value's otherwise."""
+        if self.value_encoder is None:
+            return (self.actor_encoder,)
+        return (self.actor_encoder, self.value_encoder)
+
     # --- parameter groups ------------------------------------------------------------------------
     def actor_parameters(self) -> list[nn.Parameter]:
-        """What the policy loss trains (the actor optimizer's parameters)."""
+        """What the actor optimizer steps: the actor, and the encoder too when it is shared."""
         return [p for group in self.actor_optimizer.param_groups for p in group["params"]]
 
     def value_parameters(self) -> list[nn.Parameter]:
-        """What the value loss trains (the value optimizer's parameters)."""
+        """What the value optimizer steps: the value, with its own encoder unless the encoder is shared."""
         return [p for group in self.value_optimizer.param_groups for p in group["params"]]
 
     def optimize(self, loss: th.Tensor, max_grad_norm: float) -> dict[str, float]:
@@ -183,22 +205,43 @@ class MAPPOPolicy(MultiAgentPolicy):
         ids = self.agent_ids.to(features.dtype).expand(*features.shape[:-2], -1, -1)
         return th.cat([features, ids], dim=-1)
 
-    def distribution(self, obs: th.Tensor) -> Distribution:
-        """Each agent's action distribution from its own observation and id only (decentralised execution)."""
+    def _features(self, obs: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
+        """Actor and value features ``(B, n, features_dim)`` of ``obs``; a shared encoder runs once for both."""
+        actor_features = self.actor_encoder(obs)
+        if self.value_encoder is None:
+            return actor_features, actor_features
+        return actor_features, self.value_encoder(obs)
+
+    def _distribution(self, features: th.Tensor) -> Distribution:
         with self.autocast():
-            params = self.actor_net(self._with_ids(self.actor_encoder(obs))).float()
+            params = self.actor_net(self._with_ids(features)).float()
         if self.discrete:
             return Categorical(logits=params)
         std = self.log_std.float().exp().expand_as(params)
         return Normal(params, std)
 
-    def predict_values(self, obs: th.Tensor) -> th.Tensor:
-        """``(B, n, *obs_shape)`` -> ``(B, n)`` centralised values, in the value network's normalised scale."""
+    def _values(self, features: th.Tensor) -> th.Tensor:
         with self.autocast():
-            features = self.value_encoder(obs)
             joint = features.reshape(*features.shape[:-2], 1, -1).expand(*features.shape[:-2], self.n_agents, -1)
             values = self.value_net(self._with_ids(joint))
         return values.float().squeeze(-1)
+
+    def distribution(self, obs: th.Tensor) -> Distribution:
+        """Each agent's action distribution from its own observation and id only (decentralised execution)."""
+        with self.autocast():
+            features = self.actor_encoder(obs)
+        return self._distribution(features)
+
+    def predict_values(self, obs: th.Tensor) -> th.Tensor:
+        """``(B, n, *obs_shape)`` -> ``(B, n)`` centralised values, in the value network's normalised scale."""
+        with self.autocast():
+            features = self._encoders()[-1](obs)
+        return self._values(features)
+
+    def _distribution_and_values(self, obs: th.Tensor) -> tuple[Distribution, th.Tensor]:
+        with self.autocast():
+            actor_features, value_features = self._features(obs)
+        return self._distribution(actor_features), self._values(value_features)
 
     def log_prob_entropy(self, distribution: Distribution, actions: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
         """Per-agent log-probability of ``actions`` and entropy, ``(B, n)`` each (summed over Box dimensions)."""
@@ -209,8 +252,9 @@ class MAPPOPolicy(MultiAgentPolicy):
 
     def evaluate_actions(self, obs: th.Tensor, actions: th.Tensor) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
         """Values (normalised scale), log-probabilities and entropies of ``actions``, ``(B, n)`` each."""
-        log_prob, entropy = self.log_prob_entropy(self.distribution(obs), actions)
-        return self.predict_values(obs), log_prob, entropy
+        distribution, values = self._distribution_and_values(obs)
+        log_prob, entropy = self.log_prob_entropy(distribution, actions)
+        return values, log_prob, entropy
 
     @staticmethod
     def _sample(distribution: Distribution, deterministic: bool) -> th.Tensor:
@@ -222,11 +266,9 @@ class MAPPOPolicy(MultiAgentPolicy):
     def forward(self, obs: PyTorchObs, deterministic: bool = False) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
         """Flat actions (Box: unclipped samples in [-1, 1] units), values (normalised scale) and log-probabilities."""
         assert isinstance(obs, th.Tensor)
-        grouped = self.group_by_copy(obs)
-        distribution = self.distribution(grouped)
+        distribution, values = self._distribution_and_values(self.group_by_copy(obs))
         actions = self._sample(distribution, deterministic)
         log_prob, _ = self.log_prob_entropy(distribution, actions)
-        values = self.predict_values(grouped)
         return actions.reshape(obs.shape[0], *actions.shape[2:]), values.reshape(-1), log_prob.reshape(-1)
 
     def _predict(self, observation: PyTorchObs, deterministic: bool = False) -> th.Tensor:
@@ -237,7 +279,7 @@ class MAPPOPolicy(MultiAgentPolicy):
         return actions.reshape(observation.shape[0], *actions.shape[2:])
 
     def set_training_mode(self, mode: bool) -> None:
-        for module in (self.actor_encoder, self.value_encoder, self.actor_net, self.value_net):
+        for module in (*self._encoders(), self.actor_net, self.value_net):
             module.train(mode)
         self.training = mode
 
