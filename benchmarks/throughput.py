@@ -5,7 +5,10 @@ Compares the package's algorithms with SB3 ``PPO("CnnPolicy")`` on the SuperSuit
 pipeline (the usual way SB3 users train on PettingZoo), same task, same image pipeline, same machine,
 same run. Steps are agent-steps (SB3's ``num_timesteps``) for every algorithm.
 
-    python benchmarks/throughput.py [--algos masac mappo ppo] [--measure-steps 4000] [--out benchmarks/results/throughput.txt]
+    python benchmarks/throughput.py [--algos masac mappo ppo] [--measure-steps 4000] | tee benchmarks/results/throughput.txt
+
+``mappo`` runs MAPPO with the experiments' settings (``hyperparams/mappo.yml``), ``mappo_reference`` with the
+reference implementation's (separate actor and value encoders, 15 epochs of one minibatch).
 
 For each off-policy algorithm it also times ``train(gradient_steps=k)`` alone with bf16 mixed precision on
 and off (same weights, same buffer) and prints the ratio.
@@ -28,6 +31,7 @@ from stable_baselines3.common.vec_env import VecMonitor
 
 from sb3_clwpo import CLWPO, MAMBA, MAPPO, MASAC, make_vec_env
 from sb3_clwpo.common.tasks import TASKS
+from sb3_clwpo.experiments.config import read_hyperparams, split_hyperparams
 
 TASK = "pistonball_5"
 
@@ -96,9 +100,16 @@ def profile_update(model: Any, path: str) -> None:
 
 
 def build_mappo(args: argparse.Namespace) -> Any:
-    """MAPPO at its shipped defaults (``hyperparams/mappo.yml`` keeps them), on the package's env pipeline."""
+    """MAPPO with the experiments' pistonball_5 settings (``hyperparams/mappo.yml``), on the package's env pipeline."""
     env = make_vec_env(TASK, n_envs=args.n_envs, seed=0, frame_stack=args.frame_stack, image_size=args.image_size)
-    return MAPPO("CnnPolicy", env, seed=0)
+    _, _, algo_kwargs = split_hyperparams(read_hyperparams("mappo", TASK))
+    return MAPPO(env=env, seed=0, **algo_kwargs)
+
+
+def build_mappo_reference(args: argparse.Namespace) -> Any:
+    """MAPPO at the reference's settings (separate encoders, 15 epochs of one minibatch, 200 steps): the before."""
+    env = make_vec_env(TASK, n_envs=args.n_envs, seed=0, frame_stack=args.frame_stack, image_size=args.image_size)
+    return MAPPO("CnnPolicy", env, seed=0, policy_kwargs={"share_features_extractor": False})
 
 
 def build_ppo(args: argparse.Namespace) -> Any:
@@ -114,9 +125,10 @@ ALGOS: dict[str, Callable[..., Any]] = {
     "clwpo": build_off_policy(CLWPO),
     "mamba": build_off_policy(MAMBA),
     "mappo": build_mappo,
+    "mappo_reference": build_mappo_reference,
     "ppo": build_ppo,
 }
-ON_POLICY = ("mappo", "ppo")
+ON_POLICY = ("mappo", "mappo_reference", "ppo")
 
 
 def cpu_description() -> str:

@@ -180,7 +180,9 @@ def test_centralised_value_reads_every_agent_and_the_actor_only_its_own() -> Non
 
 
 def test_gradients_reach_only_their_own_network() -> None:
-    model = MAPPO("CnnPolicy", tiny_env(), seed=0, **TINY_MAPPO)
+    """Separate encoders (the reference's, ``MlpPolicy``'s default): each loss trains only its own network."""
+    kwargs = {**TINY_MAPPO, "policy_kwargs": {**TINY_MAPPO["policy_kwargs"], "share_features_extractor": False}}
+    model = MAPPO("CnnPolicy", tiny_env(), seed=0, **kwargs)
     model.learn(ROLLOUT)
     policy = model.policy
     actor, value = policy.actor_parameters(), policy.value_parameters()
@@ -202,11 +204,13 @@ def test_gradients_reach_only_their_own_network() -> None:
 
 
 def test_a_shared_encoder_learns_from_both_losses() -> None:
-    """``share_features_extractor``: one encoder, stepped with the actor, whose gradient holds the value loss too."""
-    kwargs = {**TINY_MAPPO, "policy_kwargs": {**TINY_MAPPO.get("policy_kwargs", {}), "share_features_extractor": True}}
-    model = MAPPO("CnnPolicy", tiny_env(), seed=0, **kwargs)
+    """``CnnPolicy``'s shared encoder, stepped with the actor, whose gradient holds the value loss too."""
+    model = MAPPO("CnnPolicy", tiny_env(), seed=0, **TINY_MAPPO)
     model.learn(ROLLOUT)
     policy = model.policy
+    assert policy.share_features_extractor  # the default for images
+    vector = MAPPO("MlpPolicy", make_vec_env(VectorTeamEnv, n_envs=2, seed=0), n_steps=8, seed=0)
+    assert not vector.policy.share_features_extractor and vector.policy.value_encoder is not None
     assert policy.value_encoder is None and not any(key.startswith("value_encoder") for key in policy.state_dict())
     encoder, actor_head, value_head = (
         list(m.parameters()) for m in (policy.actor_encoder, policy.actor_net, policy.value_net)

@@ -6,16 +6,17 @@ Yu et al. 2022, "The Surprising Effectiveness of PPO in Cooperative Multi-Agent 
 - actor ``pi(a^i | o^i, id_i)``: one network for all agents (parameter sharing), fed the agent's own observation
   and a one-hot agent id, so that execution is decentralised: agent ``i``'s action never reads another agent's
   observation;
-- value ``V(o^1, ..., o^n, id_i)``: one network for all agents, fed the observations of *every* agent of the same
-  env copy (each encoded by the value's own encoder and concatenated in agent order) and agent ``i``'s one-hot id,
-  giving one value per agent: the paper's "CL" value input (the concatenation of the local observations; pixel
-  envs provide no global state for its "EP"/"AS" inputs), made agent-specific by the id (Sec. 5.2);
-- by default actor and value are separate networks with separate optimizers (as the reference implementation),
-  so the policy loss never moves the value's weights and the value loss never moves the actor's;
-  ``share_features_extractor=True`` (SB3 PPO's default for images) gives them one encoder instead: each observation
-  is encoded once per pass, the actor reads its agent's features and the value the copy's concatenated features,
-  and the encoder learns from both losses (the value loss through ``vf_coef``). Half the convolutions of the
-  separate networks, which is most of a pixel update's cost (``benchmarks/throughput.py``).
+- value ``V(o^1, ..., o^n, id_i)``: one network for all agents, fed the features of *every* agent of the same
+  env copy (concatenated in agent order) and agent ``i``'s one-hot id, giving one value per agent: the paper's "CL"
+  value input (the concatenation of the local observations; pixel envs provide no global state for its "EP"/"AS"
+  inputs), made agent-specific by the id (Sec. 5.2);
+- ``share_features_extractor`` (SB3 PPO's name) decides whether actor and value read one encoder. ``CnnPolicy``
+  shares it by default, as SB3 PPO's ``CnnPolicy``: each frame is encoded once per pass and the encoder learns from
+  both losses (the value loss through ``vf_coef``), stepped and clipped with the actor. On pistonball_5 that
+  learned faster than the reference's separate networks at a third of the time (``docs/experiments.md``,
+  "MAPPO's pixel settings"), and the convolutions are most of a pixel update's cost. ``MlpPolicy`` keeps the
+  reference's separate actor and value networks with separate optimizers, so that the policy loss never moves the
+  value's weights and the value loss never moves the actor's.
 
 All per-agent modules are the package's agent-batched layers; ``share_agent_params=False`` gives each agent its
 own weights in the same single kernel call.
@@ -64,8 +65,9 @@ class MAPPOPolicy(MultiAgentPolicy):
     :param net_arch: Hidden sizes of the actor and value MLPs after the encoders (reference: two layers of 64)
     :param share_agent_params: One set of weights for all agents (MAPPO's parameter sharing); False gives each
         agent its own actor and value weights
-    :param share_features_extractor: One encoder for the actor and the value (SB3 PPO's default); False: each its own
-        (the reference's)
+    :param share_features_extractor: One encoder for the actor and the value; False: each its own (the reference's).
+        None (default): shared for ``CnnPolicy`` (as SB3's PPO; on pixels it learned faster at a third of the time,
+        ``docs/experiments.md``), separate for ``MlpPolicy`` (the reference's vector-observation setting)
     :param ortho_init: Orthogonal initialisation (gain sqrt(2) for hidden layers, 0.01 for the action output,
         1 for the value output), as the reference and SB3's PPO
     :param log_std_init: Initial log standard deviation of the Gaussian (continuous actions)
@@ -86,7 +88,7 @@ class MAPPOPolicy(MultiAgentPolicy):
         features_dim: int = 256,
         net_arch: list[int] | None = None,
         share_agent_params: bool = True,
-        share_features_extractor: bool = False,
+        share_features_extractor: bool | None = None,
         ortho_init: bool = True,
         log_std_init: float = 0.0,
         mixed_precision: bool = False,
@@ -111,6 +113,8 @@ class MAPPOPolicy(MultiAgentPolicy):
         self.n_agents, self.features_dim = n_agents, features_dim
         self.net_arch = list(net_arch) if net_arch is not None else [64, 64]
         self.share_agent_params, self.ortho_init, self.log_std_init = share_agent_params, ortho_init, log_std_init
+        if share_features_extractor is None:
+            share_features_extractor = self.encoder_type == "CnnPolicy"
         self.share_features_extractor = share_features_extractor
         self.mixed_precision = mixed_precision
         self.discrete = isinstance(action_space, spaces.Discrete)

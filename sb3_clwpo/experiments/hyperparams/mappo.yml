@@ -3,13 +3,17 @@
 # `eval` to TeamEvalCallback, every other key to MAPPO(...). Unlisted keys keep MAPPO's defaults, which are the
 # reference implementation's (marlbenchmark/on-policy, onpolicy/config.py) for a feed-forward policy: clip 0.2
 # (ratio and value), entropy 0.01, value coefficient 1, Huber delta 10, gradient norm 10, gamma 0.99,
-# GAE lambda 0.95, value normalisation on. Frame stacking stands in for the reference's recurrent policy.
+# GAE lambda 0.95, value normalisation on, learning rate 5e-4. Frame stacking stands in for the reference's
+# recurrent policy.
+# Rollout and epochs are not the reference's (200 steps, 15 epochs of one minibatch, meant for vector
+# observations): on pistonball_5 these (with CnnPolicy's shared encoder) reached a first-300 mean of 29.24 / 27.43
+# steps on seeds 0 / 1 in 157 / 163 s, about 5x less time per episode than the reference's settings
+# (docs/experiments.md, "MAPPO's pixel settings"; runs in benchmarks/results/mappo_screen/).
 default:
   policy: CnnPolicy
-  n_steps: 200  # steps of each copy per rollout (the reference's episode_length)
-  batch_size: null  # one minibatch of the whole rollout (the reference's num_mini_batch 1, the paper's advice)
-  n_epochs: 15  # the reference's ppo_epoch
-  learning_rate: 5.0e-4  # actor and value (the reference's lr and critic_lr)
+  n_steps: 128  # steps of each copy per rollout
+  batch_size: 64  # joint steps per minibatch (320 agent samples on pistonball_5): 8 minibatches of a rollout
+  n_epochs: 4
   env:
     n_envs: 4
     frame_stack: 2
