@@ -39,8 +39,8 @@ class MAPPO(MultiAgentAlgorithmMixin, OnPolicyAlgorithm):
     feed-forward policy: Adam lr 5e-4 and eps 1e-5, 15 epochs of one minibatch, clip 0.2 (ratio and value), entropy
     0.01, value coefficient 1, Huber delta 10, gradient norm 10, gamma 0.99, lambda 0.95, 200 steps. On pixels use
     ``n_steps=128, batch_size=64, n_epochs=4`` (``hyperparams/mappo.yml``): with ``CnnPolicy``'s shared encoder they
-    learned pistonball_5 about twice as fast per episode and five times as fast per second as the reference's epochs
-    (``docs/experiments.md``, "MAPPO's pixel settings").
+    learned pistonball_5 as fast per episode as the reference's settings with separate encoders, in a sixth of the
+    time (``docs/experiments.md``, "MAPPO's pixel settings").
 
     Units: ``n_steps`` counts steps of each env copy, ``batch_size`` counts *joint* steps (one step of one copy,
     all its agents), and ``num_timesteps`` counts agent-steps, as SB3 (one step of a 5-agent copy is 5).

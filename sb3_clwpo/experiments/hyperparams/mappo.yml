@@ -6,9 +6,9 @@
 # GAE lambda 0.95, value normalisation on, learning rate 5e-4. Frame stacking stands in for the reference's
 # recurrent policy.
 # Rollout and epochs are not the reference's (200 steps, 15 epochs of one minibatch, meant for vector
-# observations): on pistonball_5 these (with CnnPolicy's shared encoder) reached a first-300 mean of 29.24 / 27.43
-# steps on seeds 0 / 1 in 157 / 163 s, about 5x less time per episode than the reference's settings
-# (docs/experiments.md, "MAPPO's pixel settings"; runs in benchmarks/results/mappo_screen/).
+# observations): on pistonball_5 seed 0 these (with CnnPolicy's shared encoder) averaged 42.40 steps over the
+# first 150 episodes in 111 s, the reference's settings with separate encoders 39.39 in 627 s; both reached the
+# 31-step target at episode 102-103 (docs/experiments.md, "MAPPO's pixel settings"; benchmarks/results/mappo_screen/).
 default:
   policy: CnnPolicy
   n_steps: 128  # steps of each copy per rollout
