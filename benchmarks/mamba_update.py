@@ -11,11 +11,50 @@ per-agent weights and with one set shared by all agents (same buffer contents, s
 
 import argparse
 import time
+from collections import defaultdict
+from collections.abc import Callable
+from typing import Any
 
 import torch as th
 from throughput import cpu_description, profile_update  # benchmarks/ is the script's folder, so it is on sys.path
 
 from sb3_clwpo import MAMBA, make_vec_env
+
+
+class PhaseTimer:
+    """Seconds spent in the update's phases, by wrapping the model's own methods (no copy of the update's code)."""
+
+    def __init__(self, model: MAMBA) -> None:
+        self.seconds: dict[str, float] = defaultdict(float)
+        self._depth = 0  # only the outermost phase counts (imagination calls the actor and the critic too)
+        self._wrap(model, "world_model_loss", lambda *_: "world model forward")
+        self._wrap(model, "imagine", lambda *_: "imagination (no gradient)")
+        # The optimizer steps, by the loss they take (each includes its backward pass).
+        self._wrap(model, "_clipped_step", lambda *args: {"world_model/total": "world model backward + step",
+                                                          "train/actor_loss": "actor backward + step",
+                                                          "train/value_loss": "critic backward + step"}[args[3]])  # fmt: skip
+        self._wrap(model.policy, "actor_logits", lambda *_: "actor forward (PPO)")
+        self._wrap(model.policy, "values", lambda *_: "critic forward (PPO)")
+
+    def _wrap(self, owner: object, name: str, phase: Callable[..., str]) -> None:
+        method = getattr(owner, name)
+
+        def timed(*args: Any, **kwargs: Any) -> Any:
+            start = time.perf_counter()
+            self._depth += 1
+            try:
+                return method(*args, **kwargs)
+            finally:
+                self._depth -= 1
+                if self._depth == 0:
+                    self.seconds[phase(*args)] += time.perf_counter() - start
+
+        setattr(owner, name, timed)
+
+    def report(self, total: float) -> str:
+        rows = [f"  {phase:<28} {seconds:7.1f} s {100 * seconds / total:5.1f}%" for phase, seconds in self.seconds.items()]
+        rest = total - sum(self.seconds.values())
+        return "\n".join([*rows, f"  {'other':<28} {rest:7.1f} s {100 * rest / total:5.1f}%"])
 
 
 def main() -> None:
@@ -36,10 +75,14 @@ def main() -> None:
         start = time.perf_counter()
         model.learn(2600)  # a little more than one 125-step episode of each copy
         print(f"{policy_kwargs or 'defaults'}: collect 2600 agent-steps (random)", round(time.perf_counter() - start, 1), "s")
-        for _ in range(2):
+        for repeat in range(2):
+            timer = PhaseTimer(model) if repeat == 1 else None
             start = time.perf_counter()
             model.train(gradient_steps=1, batch_size=model.batch_size)
-            print(f"{policy_kwargs or 'defaults'}: one MAMBA update", round(time.perf_counter() - start, 1), "s", flush=True)
+            total = time.perf_counter() - start
+            print(f"{policy_kwargs or 'defaults'}: one MAMBA update", round(total, 1), "s", flush=True)
+            if timer is not None:
+                print(timer.report(total), flush=True)
     print(cpu_description(), th.get_num_threads(), "threads")
     print(f"profile of the last variant ({policy_kwargs or 'defaults'}) -> {args.out}")
     profile_update(model, args.out)
