@@ -252,7 +252,7 @@ def test_cut_off_run_resumes_from_its_checkpoint(tmp_path: Path, monkeypatch: py
     pd.testing.assert_frame_equal(episodes.iloc[:2], cut_rows)  # what the checkpoint saw is kept as it was
     assert episodes["env_steps"].is_monotonic_increasing and episodes["wall_seconds"].is_monotonic_increasing
     assert episodes["env_steps"].iloc[2] > state.timesteps  # the resumed part counts on from the checkpoint
-    assert done["wall_seconds"] >= episodes["wall_seconds"].iloc[-1] - 0.05  # rounded to 0.1 s
+    assert done["wall_seconds"] >= episodes["wall_seconds"].iloc[-1] - 0.06  # 0.1 s and 0.01 s roundings
     # One progress.csv with both parts, the first cut at the checkpoint.
     assert [p.name for p in (path / "tb").glob("progress*.csv")] == ["progress.csv"]
     progress = pd.read_csv(path / "tb" / "progress.csv")

@@ -26,6 +26,37 @@ def finished_team_episodes(infos: list[dict[str, Any]]) -> Iterator[dict[str, An
             yield episode
 
 
+class TrainingClock:
+    """
+    Seconds of training, summed over ``learn`` calls: the episode logs' ``wall_seconds`` column.
+
+    Runs between ``start`` and ``stop`` (training start and end); ``elapsed_seconds`` may be set, to continue the
+    count of a run resumed from a checkpoint.
+    """
+
+    def __init__(self) -> None:
+        self._offset = 0.0  # seconds counted before the current start
+        self._started_at: float | None = None
+
+    def start(self) -> None:
+        if self._started_at is None:
+            self._started_at = time.time()
+
+    def stop(self) -> None:
+        self._offset, self._started_at = self.elapsed_seconds, None
+
+    @property
+    def elapsed_seconds(self) -> float:
+        running = 0.0 if self._started_at is None else time.time() - self._started_at
+        return self._offset + running
+
+    @elapsed_seconds.setter
+    def elapsed_seconds(self, seconds: float) -> None:
+        self._offset = float(seconds)
+        if self._started_at is not None:
+            self._started_at = time.time()
+
+
 class TeamEpisodeLogger(BaseCallback):
     """
     Append one CSV row per finished team episode: ``episode, steps, team_return, env_steps, wall_seconds``.
@@ -49,7 +80,7 @@ class TeamEpisodeLogger(BaseCallback):
         self.n_episodes = 0
         self._file: Any = None
         self._writer: Any = None
-        self._t_start = 0.0
+        self.clock = TrainingClock()
 
     def _on_training_start(self) -> None:
         os.makedirs(os.path.dirname(os.path.abspath(self.path)), exist_ok=True)
@@ -59,14 +90,14 @@ class TeamEpisodeLogger(BaseCallback):
             self._writer = csv.writer(self._file)
             if new_file:
                 self._writer.writerow(EPISODE_LOG_FIELDS)
-        self._t_start = time.time() - self._t_start
+        self.clock.start()
 
     def _on_step(self) -> bool:
         for episode in finished_team_episodes(self.locals["infos"]):
             if self.max_episodes is not None and self.n_episodes >= self.max_episodes:
                 break
             self.n_episodes += 1
-            wall = time.time() - self._t_start
+            wall = self.clock.elapsed_seconds
             self._writer.writerow(
                 [self.n_episodes, int(episode["l"]), f"{float(episode['r']):.6g}", self.num_timesteps, f"{wall:.2f}"]
             )
@@ -76,8 +107,7 @@ class TeamEpisodeLogger(BaseCallback):
     def _on_training_end(self) -> None:
         if self._file is not None:
             self._file.flush()
-        # Keep the elapsed time so that a resumed learn() continues the wall-clock column.
-        self._t_start = time.time() - self._t_start
+        self.clock.stop()  # a later learn() continues the wall-clock column
 
 
 class StopTrainingOnTeamEpisodes(BaseCallback):

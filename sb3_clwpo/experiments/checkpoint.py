@@ -63,7 +63,7 @@ class RunCheckpoint(BaseCallback):
     Write the run's checkpoint at the first team-episode end after every ``every_seconds`` of training.
 
     :param run_dir: The run folder (the checkpoint goes in its ``checkpoint/``)
-    :param counter: The callback that logs episodes (``n_episodes`` and the elapsed-time offset ``_t_start``)
+    :param counter: The callback that logs episodes (``n_episodes`` and its ``clock``)
     :param eval_callback: The run's evaluation callback (its results so far are saved)
     :param every_seconds: Minimum training time between two checkpoints
     :param resumes: Times the run has been resumed so far
@@ -108,7 +108,7 @@ class RunCheckpoint(BaseCallback):
         state = CheckpointState(
             self.counter.n_episodes,
             int(self.model.num_timesteps),
-            time.time() - self.counter._t_start,
+            self.counter.clock.elapsed_seconds,
             self.resumes,
             evaluations,
         )

@@ -17,7 +17,6 @@ Two pieces are added, and nothing else changes:
 
 import csv
 import os
-import time
 from typing import Any
 
 import numpy as np
@@ -26,7 +25,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper, VecMonitor
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvObs, VecEnvStepReturn
 
-from sb3_clwpo.common.callbacks import EPISODE_LOG_FIELDS
+from sb3_clwpo.common.callbacks import EPISODE_LOG_FIELDS, TrainingClock
 from sb3_clwpo.common.tasks import TASKS
 
 
@@ -142,7 +141,7 @@ class SharedPolicyEpisodeLogger(BaseCallback):
         self._lengths = np.zeros(0, dtype=np.int64)
         self._file: Any = None
         self._writer: Any = None
-        self._t_start = 0.0
+        self.clock = TrainingClock()
 
     def _init_callback(self) -> None:
         n_envs = self.training_env.num_envs
@@ -158,7 +157,7 @@ class SharedPolicyEpisodeLogger(BaseCallback):
         self._writer = csv.writer(self._file)
         if new_file:
             self._writer.writerow(EPISODE_LOG_FIELDS)
-        self._t_start = time.time() - self._t_start
+        self.clock.start()
 
     def _on_step(self) -> bool:
         n_copies = len(self._lengths)
@@ -169,7 +168,7 @@ class SharedPolicyEpisodeLogger(BaseCallback):
             # Copies that finish with the last wanted episode are not logged past max_episodes.
             if self.max_episodes is None or self.n_episodes < self.max_episodes:
                 self.n_episodes += 1
-                wall = time.time() - self._t_start
+                wall = self.clock.elapsed_seconds
                 team_return = float(self._returns[copy].mean())
                 self._writer.writerow(
                     [self.n_episodes, int(self._lengths[copy]), f"{team_return:.6g}", self.num_timesteps, f"{wall:.2f}"]
@@ -183,5 +182,4 @@ class SharedPolicyEpisodeLogger(BaseCallback):
         if self._file is not None:
             self._file.close()
             self._file = None
-        # Keep the elapsed time so that a resumed learn() continues the wall-clock column.
-        self._t_start = time.time() - self._t_start
+        self.clock.stop()  # a later learn() continues the wall-clock column

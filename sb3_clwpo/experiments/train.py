@@ -231,7 +231,7 @@ def train(
         else:
             model = checkpoint.restore_model(spec.load_class(), path, env, run_seed)
             # The callbacks count on from the checkpoint (the logger's wall-clock column included).
-            counter.n_episodes, counter._t_start = state.episodes, state.wall_seconds
+            counter.n_episodes, counter.clock.elapsed_seconds = state.episodes, state.wall_seconds
             if not spec.parameter_sharing:
                 stop.n_episodes = state.episodes
         formats = (["stdout"] if verbose >= 1 else []) + _logger_formats()
@@ -254,7 +254,7 @@ def train(
                 f"Training ended after {counter.n_episodes} of {episodes} episodes; the run is not marked done."
             )
         # The episode loggers keep the elapsed training time (all parts of a resumed run) when training ends.
-        wall_seconds = counter._t_start
+        wall_seconds = counter.clock.elapsed_seconds
         _final_evaluation(eval_callback, model)
         model.save(str(path / runs.MODEL))
     finally:

@@ -16,7 +16,8 @@
 # pistonball_5; CLWPO 1396 s on cooperative_pong (bf16), 2779 s in fp32 (AVX2-only EPYC) at one update per four
 # env steps. At pong's current setting (one update per env step, hyperparams/clwpo.yml) its 300-episode screen took
 # 2409 s in fp32, so 1000 episodes take about 3.7 hours there: `train` checkpoints every 15 minutes and a cut-off run
-# resumes. MAPPO's and MAMBA's times come from their `cpu_pilot` runs.
+# resumes. MAPPO (hyperparams/mappo.yml's PPO-style epochs) took 400-516 s per 1000 pistonball_5 episodes in fp32;
+# MAMBA's update alone takes about 2 minutes in fp32 here (benchmarks/mamba_update.py), not yet sized for this protocol.
 episodes: 1000
 seeds: [0, 1, 2]
 algos: [clwpo, masac, ppo, mappo, mamba]
