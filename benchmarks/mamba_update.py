@@ -2,11 +2,14 @@
 How long one MAMBA update takes, and where it spends the time (torch profiler).
 
 ``benchmarks/throughput.py`` times MAMBA inside ``learn``, which at a couple of minutes per update on a 2-core CPU
-does not finish in useful time; this script fills the replay buffer with random play instead, times two updates at
-the shipped defaults and profiles a third. With ``--share-agent-params both`` it first times the same updates with
-per-agent weights and with one set shared by all agents (same buffer contents, same run), then profiles the last.
+does not finish in useful time; this script fills the replay buffer with random play instead, times updates of each
+variant on the same buffer contents (same seed, same run) and profiles the last variant's. Variants: ``reference``
+(MAMBA's defaults, the reference's sizes), ``yml`` (the experiments' pistonball_5 settings, ``hyperparams/mamba.yml``)
+and ``reference_shared`` / ``yml_shared`` (the same with one set of weights for all agents); ``--set KEY=VALUE``
+overrides a MAMBA argument in every variant (YAML values), to size a configuration before writing it down.
 
-    python benchmarks/mamba_update.py [--share-agent-params both] [--out benchmarks/results/mamba_update_profile.txt]
+    python benchmarks/mamba_update.py [--variants reference yml] [--set batch_size=8 seq_len=20]
+        [--out benchmarks/results/mamba_update_profile.txt]
 """
 
 import argparse
@@ -16,9 +19,11 @@ from collections.abc import Callable
 from typing import Any
 
 import torch as th
-from throughput import cpu_description, profile_update  # benchmarks/ is the script's folder, so it is on sys.path
+import yaml
+from throughput import TASK, cpu_description, profile_update  # benchmarks/ is the script's folder, so it is on sys.path
 
 from sb3_clwpo import MAMBA, make_vec_env
+from sb3_clwpo.experiments.config import read_hyperparams, split_hyperparams
 
 
 class PhaseTimer:
@@ -57,34 +62,50 @@ class PhaseTimer:
         return "\n".join([*rows, f"  {'other':<28} {rest:7.1f} s {100 * rest / total:5.1f}%"])
 
 
+def variant_kwargs(name: str, overrides: dict[str, Any]) -> dict[str, Any]:
+    """MAMBA's keyword arguments of a variant (see the module docstring), ``overrides`` applied last."""
+    base, _, shared = name.partition("_")
+    if base not in ("reference", "yml") or shared not in ("", "shared"):
+        raise ValueError(f"Unknown variant {name!r}: use reference, yml, reference_shared or yml_shared.")
+    kwargs: dict[str, Any] = {"policy": "CnnPolicy"}
+    if base == "yml":
+        kwargs.update(split_hyperparams(read_hyperparams("mamba", TASK))[2])
+    kwargs.update(overrides)
+    if shared:
+        kwargs["policy_kwargs"] = {**(kwargs.get("policy_kwargs") or {}), "share_agent_params": True}
+    # learning_starts out of reach: learn() only plays randomly, so every variant stores the same transitions.
+    return {**kwargs, "learning_starts": 10**9}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--out", default="benchmarks/results/mamba_update_profile.txt")
-    parser.add_argument(
-        "--share-agent-params", choices=["default", "both"], default="default",
-        help="time the shipped default only, or per-agent and shared weights one after the other",
-    )  # fmt: skip
+    parser.add_argument("--variants", nargs="+", default=["reference"], help="reference, yml, *_shared")
+    parser.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="MAMBA arguments, YAML values")
+    parser.add_argument("--repeats", type=int, default=2, help="timed updates per variant (the last one by phase)")
     args = parser.parse_args()
+    overrides = {key: yaml.safe_load(value) for key, value in (item.split("=", 1) for item in args.set)}
 
-    variants: list[dict] = [{}] if args.share_agent_params == "default" else [{"share_agent_params": s} for s in (False, True)]
-    for policy_kwargs in variants:
+    for name in args.variants:
+        kwargs = variant_kwargs(name, overrides)
         # The yml's image pipeline (hyperparams/mamba.yml: one frame, the GRU carries the history).
-        env = make_vec_env("pistonball_5", n_envs=4, seed=0, frame_stack=1, image_size=64)
-        # learning_starts out of reach: learn() only plays randomly, so both variants store the same transitions.
-        model = MAMBA("CnnPolicy", env, learning_starts=10**9, seed=0, policy_kwargs=policy_kwargs)
+        env = make_vec_env(TASK, n_envs=4, seed=0, frame_stack=1, image_size=64, max_cycles=125)
+        model = MAMBA(env=env, seed=0, **kwargs)
+        sizes = ("batch_size", "seq_len", "horizon", "ppo_epochs", "ppo_batch_size", "imagination_batch_size")
+        print(f"{name}: { {key: getattr(model, key) for key in sizes} }, share={model.policy.share_agent_params}")
         start = time.perf_counter()
         model.learn(2600)  # a little more than one 125-step episode of each copy
-        print(f"{policy_kwargs or 'defaults'}: collect 2600 agent-steps (random)", round(time.perf_counter() - start, 1), "s")
-        for repeat in range(2):
-            timer = PhaseTimer(model) if repeat == 1 else None
+        print(f"{name}: collect 2600 agent-steps (random)", round(time.perf_counter() - start, 1), "s")
+        for repeat in range(args.repeats):
+            timer = PhaseTimer(model) if repeat == args.repeats - 1 else None
             start = time.perf_counter()
             model.train(gradient_steps=1, batch_size=model.batch_size)
             total = time.perf_counter() - start
-            print(f"{policy_kwargs or 'defaults'}: one MAMBA update", round(total, 1), "s", flush=True)
+            print(f"{name}: one MAMBA update", round(total, 2), "s", flush=True)
             if timer is not None:
                 print(timer.report(total), flush=True)
     print(cpu_description(), th.get_num_threads(), "threads")
-    print(f"profile of the last variant ({policy_kwargs or 'defaults'}) -> {args.out}")
+    print(f"profile of the last variant ({name}) -> {args.out}")
     profile_update(model, args.out)
 
 

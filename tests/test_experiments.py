@@ -187,10 +187,14 @@ def test_shipped_protocols() -> None:
         "cooperative_pong",
     }
     assert [job.seed for job in cpu] == sorted(job.seed for job in cpu)  # seed by seed
+    # MAMBA runs at the protocol's CPU sizes, the others at their yml settings.
+    cpu_mamba = {"batch_size": 8, "seq_len": 20, "imagination_batch_size": 64, "train_freq": [2, "episode"]}
+    assert all(job.hyperparams == (cpu_mamba if job.algo == "mamba" else {}) for job in cpu)
     # The timing pilot is the cpu protocol's seed 0 at 300 episodes.
     pilot = load_sweep("cpu_pilot")
     assert [(job.algo, job.task, job.seed) for job in pilot] == [(job.algo, job.task, job.seed) for job in cpu[:10]]
     assert {job.episodes for job in pilot} == {300}
+    assert [job.hyperparams for job in pilot] == [job.hyperparams for job in cpu[:10]]
 
 
 class Cut(Exception):

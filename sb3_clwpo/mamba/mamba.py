@@ -58,9 +58,14 @@ class MAMBA(MultiAgentOffPolicyAlgorithm):
     learning rate 2e-4, actor and critic 5e-4, batch 40 windows of 50 steps, horizon 15, 5 PPO epochs of
     minibatches of 2000, clip 0.2, entropy 1e-3 annealed by 0.99998 per actor step, gamma 0.99, lambda 0.95,
     gradient norm 100, 32 x 32 latents, 256-wide networks, KL balance 0.8 without free nats, and one update per
-    finished episode (the reference trains after each episode of its worker).
+    finished episode (the reference trains after each episode of its worker). At these sizes one pistonball_5
+    update takes about 2 minutes in fp32 on a 2-core CPU (``benchmarks/mamba_update.py``); the ``cpu`` protocol
+    (``experiments/protocols/cpu.yml``) runs MAMBA at smaller ones.
 
-    Departures: the package's CNN encoder and deconvolution decoder replace the reference's vector MLPs (pixels);
+    Departures: each agent has its own network weights, as in the package's other algorithms (the reference shares
+    one set: ``policy_kwargs={"share_agent_params": True}``, 1.4x faster per update at the reference's sizes, but
+    it learned this package's two-agent test task less well: 5.45 against 7.5+ of 10); the package's CNN encoder and
+    deconvolution decoder replace the reference's vector MLPs (pixels);
     the reference's auxiliary action-prediction ("info") loss and SMAC's available-action head are not included;
     PPO trains on all ``horizon`` imagined steps (the reference drops its last one); agents that have left an
     episode (``info["active"]``) are masked out of every loss but the KL; Discrete actions only (as the reference).

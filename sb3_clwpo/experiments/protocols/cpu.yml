@@ -16,9 +16,23 @@
 # pistonball_5; CLWPO 1396 s on cooperative_pong (bf16), 2779 s in fp32 (AVX2-only EPYC) at one update per four
 # env steps. At pong's current setting (one update per env step, hyperparams/clwpo.yml) its 300-episode screen took
 # 2409 s in fp32, so 1000 episodes take about 3.7 hours there: `train` checkpoints every 15 minutes and a cut-off run
-# resumes. MAPPO (hyperparams/mappo.yml's PPO-style epochs) took 400-516 s per 1000 pistonball_5 episodes in fp32;
-# MAMBA's update alone takes about 2 minutes in fp32 here (benchmarks/mamba_update.py), not yet sized for this protocol.
+# resumes. MAPPO (hyperparams/mappo.yml's PPO-style epochs) took 400-516 s per 1000 pistonball_5 episodes in fp32,
+# 797-820 s per 1000 cooperative_pong episodes.
+# MAMBA at the reference's sizes (40 windows of 50 steps, imagination from all 2000 of their states) takes 127 s
+# per update in fp32 here (benchmarks/results/mamba_update_sizes.txt), about 35 hours per 1000 pistonball_5
+# episodes at one update per episode, so this protocol sizes it down (its group below; the paper protocol keeps the
+# reference's sizes): 8 windows of 20 steps, imagination from 64 of their 160 states (horizon 15 and 5 PPO epochs
+# as the reference), one update per two finished team episodes: 5.7-6.8 s per pistonball_5 update, so about 50
+# minutes of updates per 1000 episodes (an estimate until a run has been timed).
 episodes: 1000
 seeds: [0, 1, 2]
-algos: [clwpo, masac, ppo, mappo, mamba]
-tasks: [pistonball_5, cooperative_pong]
+groups:
+  - algos: [clwpo, masac, ppo, mappo]
+    tasks: [pistonball_5, cooperative_pong]
+  - algos: [mamba]
+    tasks: [pistonball_5, cooperative_pong]
+    hyperparams:
+      batch_size: 8
+      seq_len: 20
+      imagination_batch_size: 64
+      train_freq: [2, episode]

@@ -4,5 +4,13 @@
 #     python -m sb3_clwpo.experiments sweep cpu_pilot --log-folder benchmarks/results/cpu_pilot
 episodes: 300
 seeds: [0]
-algos: [clwpo, masac, ppo, mappo, mamba]
-tasks: [pistonball_5, cooperative_pong]
+groups:  # the `cpu` protocol's, MAMBA's sizes included
+  - algos: [clwpo, masac, ppo, mappo]
+    tasks: [pistonball_5, cooperative_pong]
+  - algos: [mamba]
+    tasks: [pistonball_5, cooperative_pong]
+    hyperparams:
+      batch_size: 8
+      seq_len: 20
+      imagination_batch_size: 64
+      train_freq: [2, episode]
