@@ -5,10 +5,10 @@ How long one MAMBA update takes, and where it spends the time (torch profiler).
 does not finish in useful time; this script fills the replay buffer with random play instead, times updates of each
 variant on the same buffer contents (same seed, same run) and profiles the last variant's. Variants: ``reference``
 (MAMBA's defaults, the reference's sizes), ``yml`` (the experiments' pistonball_5 settings, ``hyperparams/mamba.yml``)
-and ``reference_shared`` / ``yml_shared`` (the same with one set of weights for all agents); ``--set KEY=VALUE``
-overrides a MAMBA argument in every variant (YAML values), to size a configuration before writing it down.
+and ``reference_shared`` / ``yml_shared`` (the same with one set of weights for all agents); ``--set KEY:VALUE``
+(as ``train --hyperparams``) overrides a MAMBA argument in every variant, to size a configuration before writing it down.
 
-    python benchmarks/mamba_update.py [--variants reference yml] [--set batch_size=8 seq_len=20]
+    python benchmarks/mamba_update.py [--variants reference yml] [--set batch_size:8 seq_len:20]
         [--out benchmarks/results/mamba_update_profile.txt]
 """
 
@@ -19,11 +19,10 @@ from collections.abc import Callable
 from typing import Any
 
 import torch as th
-import yaml
 from throughput import TASK, cpu_description, profile_update  # benchmarks/ is the script's folder, so it is on sys.path
 
 from sb3_clwpo import MAMBA, make_vec_env
-from sb3_clwpo.experiments.config import read_hyperparams, split_hyperparams
+from sb3_clwpo.experiments.config import parse_overrides, read_hyperparams, split_hyperparams
 
 
 class PhaseTimer:
@@ -81,10 +80,10 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--out", default="benchmarks/results/mamba_update_profile.txt")
     parser.add_argument("--variants", nargs="+", default=["reference"], help="reference, yml, *_shared")
-    parser.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="MAMBA arguments, YAML values")
+    parser.add_argument("--set", nargs="*", default=[], metavar="KEY:VALUE", help="MAMBA arguments, as train --hyperparams")
     parser.add_argument("--repeats", type=int, default=2, help="timed updates per variant (the last one by phase)")
     args = parser.parse_args()
-    overrides = {key: yaml.safe_load(value) for key, value in (item.split("=", 1) for item in args.set)}
+    overrides = parse_overrides(args.set)
 
     for name in args.variants:
         kwargs = variant_kwargs(name, overrides)
