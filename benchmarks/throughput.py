@@ -8,7 +8,9 @@ same run. Steps are agent-steps (SB3's ``num_timesteps``) for every algorithm.
     python benchmarks/throughput.py [--algos masac mappo ppo] [--measure-steps 4000] | tee benchmarks/results/throughput.txt
 
 ``mappo`` runs MAPPO with the experiments' settings (``hyperparams/mappo.yml``), ``mappo_reference`` with the
-reference implementation's (separate actor and value encoders, 15 epochs of one minibatch).
+reference implementation's (separate actor and value encoders, 15 epochs of one minibatch); ``mamba`` runs MAMBA
+at the reference's sizes (its defaults), ``mamba_cpu`` as the ``cpu`` protocol runs it (its group's smaller
+windows and imagination batch, one update per two team episodes, one frame: ``protocols/cpu.yml``).
 
 For each off-policy algorithm it also times ``train(gradient_steps=k)`` alone with bf16 mixed precision on
 and off (same weights, same buffer) and prints the ratio.
@@ -31,7 +33,8 @@ from stable_baselines3.common.vec_env import VecMonitor
 
 from sb3_clwpo import CLWPO, MAMBA, MAPPO, MASAC, make_vec_env
 from sb3_clwpo.common.tasks import TASKS
-from sb3_clwpo.experiments.config import read_hyperparams, split_hyperparams
+from sb3_clwpo.experiments.config import read_hyperparams, resolve_hyperparams, split_hyperparams
+from sb3_clwpo.experiments.sweep import load_sweep
 
 TASK = "pistonball_5"
 
@@ -112,6 +115,15 @@ def build_mappo_reference(args: argparse.Namespace) -> Any:
     return MAPPO("CnnPolicy", env, seed=0, policy_kwargs={"share_features_extractor": False})
 
 
+def build_mamba_cpu(args: argparse.Namespace, **overrides: Any) -> Any:
+    """MAMBA as the ``cpu`` protocol trains it: its group's sizes over ``hyperparams/mamba.yml`` (frame stack 1)."""
+    (job,) = [job for job in load_sweep("cpu") if (job.algo, job.task, job.seed) == ("mamba", TASK, 0)]
+    env_kwargs, _, algo_kwargs = split_hyperparams(resolve_hyperparams("mamba", TASK, job.hyperparams))
+    env_kwargs["image_size"] = args.image_size
+    env = make_vec_env(TASK, seed=0, **env_kwargs)
+    return MAMBA(env=env, seed=0, **{**algo_kwargs, "learning_starts": args.learning_starts, **overrides})
+
+
 def build_ppo(args: argparse.Namespace) -> Any:
     env = ppo_env(args.n_envs, args.frame_stack, args.image_size, seed=0)
     # SuperSuit's pistonball tutorial settings, scaled to a 2-core machine. No `seed=`: SuperSuit's SB3 wrapper
@@ -124,6 +136,7 @@ ALGOS: dict[str, Callable[..., Any]] = {
     "masac": build_off_policy(MASAC),
     "clwpo": build_off_policy(CLWPO),
     "mamba": build_off_policy(MAMBA),
+    "mamba_cpu": build_mamba_cpu,
     "mappo": build_mappo,
     "mappo_reference": build_mappo_reference,
     "ppo": build_ppo,
