@@ -377,6 +377,21 @@ def test_table_numbers_match_a_hand_computation(synthetic_logs: Path, tmp_path: 
     assert "| Pistonball 5agents (↓) | CLWPO | <= 31 | 2/2 | 66.5 ± 16.5 | 2.2 min ± 33 s |" in text
 
 
+def test_time_to_target_leaves_out_runs_in_progress_below_it(synthetic_logs: Path, tmp_path: Path) -> None:
+    # Seed 2 is still running and not at the target yet: it may still reach it, so it is not counted as missing it.
+    write_run(synthetic_logs, "clwpo", "pistonball_5", 2, [50] * 40)
+    (runs.run_dir(synthetic_logs, "clwpo", "pistonball_5", 2) / "done").unlink()
+    text = make_tables([synthetic_logs], tmp_path / "out", marks=[60], reps=50)
+    assert "| Pistonball 5agents (↓) | CLWPO | <= 31 | 2/2 | 66.5 ± 16.5 |" in text
+    # A finished run that never reached it counts as missing it (MASAC seed 0, 50 steps throughout) ...
+    assert "| Pistonball 5agents (↓) | MASAC | <= 31 | 0/2 | - | - |" in text
+    # ... and a run in progress that has reached it counts as reaching it.
+    write_run(synthetic_logs, "masac", "pistonball_5", 2, [20] * 60)
+    (runs.run_dir(synthetic_logs, "masac", "pistonball_5", 2) / "done").unlink()
+    text = make_tables([synthetic_logs], tmp_path / "out2", marks=[60], reps=50)
+    assert "| Pistonball 5agents (↓) | MASAC | <= 31 | 1/3 | 50.0 ± 0.0 |" in text
+
+
 def test_time_to_target_custom_threshold_and_iqm_of_one_value() -> None:
     steps = np.array([60.0] * 10 + [10.0] * 10)
     episodes = runs.Episodes(np.arange(1, 21), steps, -steps, np.cumsum(steps), np.arange(1, 21) * 1.5)

@@ -217,7 +217,9 @@ def _target_section(data: Mapping[Run, Episodes], targets: Mapping[str, float], 
     _write_csv(out / "time_to_target.csv", header, rows_csv)
     groups: dict[tuple[str, str], list[TargetHit | None]] = defaultdict(list)
     for run, hit in hits.items():
-        groups[(run.task, run.algo)].append(hit)
+        # A run still in progress that has not reached the target yet may still reach it: it counts only once it has.
+        if hit is not None or run.finished:
+            groups[(run.task, run.algo)].append(hit)
     rows = []
     for task, algo in sorted(groups, key=lambda key: (task_sort_key(key[0]), _algo_key(key[1]))):
         reached = [hit for hit in groups[(task, algo)] if hit is not None]
