@@ -45,6 +45,15 @@ def timed(function: Callable[..., Any], totals: dict[str, float], label: str) ->
     return wrapper
 
 
+def warm_model(task: str, learning_starts: int, mixed_precision: bool) -> CLWPO:
+    """CLWPO with the `cpu` protocol's settings for ``task`` (batch, sequence length, env pipeline), updates under way."""
+    env_kwargs, _, params = split_hyperparams(resolve_hyperparams("clwpo", task))
+    params.update(learning_starts=learning_starts, mixed_precision=mixed_precision, seed=0)
+    model = CLWPO(params.pop("policy"), make_vec_env(task, seed=0, **env_kwargs), **params)
+    model.learn(learning_starts + 100)  # fills the buffer and runs the first updates (allocations, kernels)
+    return model
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--task", default="pistonball_5")
@@ -53,11 +62,7 @@ def main() -> None:
     parser.add_argument("--mixed-precision", action="store_true", help="bf16 autocast (default: fp32)")
     args = parser.parse_args()
 
-    # The `cpu` protocol's CLWPO settings for the task (batch, sequence length, env pipeline).
-    env_kwargs, _, params = split_hyperparams(resolve_hyperparams("clwpo", args.task))
-    params.update(learning_starts=args.learning_starts, mixed_precision=args.mixed_precision, seed=0)
-    model = CLWPO(params.pop("policy"), make_vec_env(args.task, seed=0, **env_kwargs), **params)
-    model.learn(args.learning_starts + 100)  # fills the buffer and runs the first updates (allocations, kernels)
+    model = warm_model(args.task, args.learning_starts, args.mixed_precision)
 
     totals: dict[str, float] = collections.defaultdict(float)
     for name in MODULE_FUNCTIONS:

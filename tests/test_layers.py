@@ -6,9 +6,11 @@ import torch as th
 from gymnasium import spaces
 from torch import nn
 
+from sb3_clwpo.common import encoders
 from sb3_clwpo.common.distributions import CategoricalHead, TanhGaussianHead, make_action_head
 from sb3_clwpo.common.encoders import AgentGridCNN, AgentImageCNN, AgentMLPEncoder, make_agent_encoder
 from sb3_clwpo.common.layers import AgentConv2d, AgentLinear, AgentMLP
+from sb3_clwpo.common.policies import fused_optimizer_kwargs
 
 
 def test_agent_linear_equals_one_linear_per_agent() -> None:
@@ -55,6 +57,52 @@ def test_agent_conv_is_a_grouped_conv_of_per_agent_convs() -> None:
             stride=2,
         )
         th.testing.assert_close(out[:, 4 * agent : 4 * (agent + 1)], ref)
+
+
+def test_agent_conv_agent_forward_is_its_block_of_the_grouped_conv() -> None:
+    th.manual_seed(0)
+    conv = AgentConv2d(3, 2, 4, kernel_size=3, stride=2, padding=1)
+    x = th.randn(5, 3 * 2, 9, 9)
+    grouped = conv(x)
+    for agent in range(3):
+        alone = conv.agent_forward(x[:, 2 * agent : 2 * (agent + 1)], agent)
+        assert alone.is_contiguous(memory_format=th.channels_last)
+        th.testing.assert_close(alone, grouped[:, 4 * agent : 4 * (agent + 1)], atol=1e-5, rtol=1e-4)
+
+
+@pytest.mark.parametrize(
+    ("encoder_class", "space"),
+    [(AgentImageCNN, spaces.Box(0, 255, (2, 36, 36), np.uint8)), (AgentGridCNN, spaces.Box(0.0, 20.0, (3, 7, 7), np.float32))],
+)
+def test_per_agent_conv_path_equals_the_grouped_path(
+    encoder_class: type, space: spaces.Box, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Large batches run one agent at a time (``PER_AGENT_CONV_MIN_BATCH``): same features, same gradients."""
+    th.manual_seed(0)
+    encoder = encoder_class(space, 3, 16)
+    obs = th.as_tensor(np.stack([[space.sample() for _ in range(3)] for _ in range(8)]))
+
+    def features_and_grads(threshold: int) -> tuple[th.Tensor, list[th.Tensor]]:
+        monkeypatch.setattr(encoders, "PER_AGENT_CONV_MIN_BATCH", threshold)
+        encoder.zero_grad()
+        features = encoder(obs)
+        (features * th.linspace(-1.0, 1.0, features.numel()).view_as(features)).sum().backward()
+        return features.detach(), [param.grad.clone() for param in encoder.parameters() if param.grad is not None]
+
+    per_agent, per_agent_grads = features_and_grads(1)
+    grouped, grouped_grads = features_and_grads(10**9)
+    th.testing.assert_close(per_agent, grouped, atol=1e-5, rtol=1e-4)
+    assert len(per_agent_grads) == len(grouped_grads) == len(list(encoder.parameters()))
+    for fast, reference in zip(per_agent_grads, grouped_grads, strict=True):
+        th.testing.assert_close(fast, reference, atol=1e-5 * float(reference.abs().max()), rtol=1e-3)
+
+
+def test_adam_is_fused_unless_an_implementation_is_chosen() -> None:
+    assert fused_optimizer_kwargs(th.optim.Adam, None) == {"fused": True}
+    assert fused_optimizer_kwargs(th.optim.AdamW, {"eps": 1e-5}) == {"eps": 1e-5, "fused": True}
+    assert fused_optimizer_kwargs(th.optim.Adam, {"foreach": True}) == {"foreach": True}
+    assert fused_optimizer_kwargs(th.optim.Adam, {"fused": False}) == {"fused": False}
+    assert fused_optimizer_kwargs(th.optim.SGD, {"momentum": 0.9}) == {"momentum": 0.9}
 
 
 @pytest.mark.parametrize("shared", [False, True])

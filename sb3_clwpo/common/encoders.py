@@ -23,6 +23,18 @@ def is_pixel_space(space: spaces.Space) -> bool:
     return isinstance(space, spaces.Box) and space.dtype == np.uint8 and len(space.shape) == 3 and min(space.shape[1:]) >= 36
 
 
+# Training batches of at least this many frames per agent run the agents' convolutions one agent at a time, in
+# channels_last, rather than as one grouped convolution: on CPU in fp32 the loop took 0.59x the grouped call's time
+# forward and backward for 5 agents x 256 frames, 0.89x for 2 agents, while acting batches (a few frames) are faster
+# grouped (benchmarks/results/update_kernels.txt). Under bf16 autocast the grouped channels_last call stays, as
+# measured for mixed precision (benchmarks/throughput.py).
+PER_AGENT_CONV_MIN_BATCH = 64
+
+
+def _per_agent_convs(batch: int, device: th.device) -> bool:
+    return batch >= PER_AGENT_CONV_MIN_BATCH and device.type == "cpu" and not th.is_autocast_enabled(device.type)
+
+
 class AgentEncoder(nn.Module):
     """Base class: maps ``(B, n_agents, *obs_shape)`` to ``(B, n_agents, features_dim)``."""
 
@@ -67,17 +79,31 @@ class _AgentConvEncoder(AgentEncoder):
     def _conv_features(self, obs: th.Tensor) -> th.Tensor:
         batch = obs.shape[0]
         channels, height, width = self.obs_shape
+        if not self.shared and _per_agent_convs(batch, obs.device):
+            return th.stack([self._agent_conv_features(obs[:, agent], agent) for agent in range(self.n_agents)], dim=1)
         if self.shared:
             x = obs.reshape(batch * self.n_agents, channels, height, width)
         else:
             x = obs.reshape(batch, self.n_agents * channels, height, width)
-        x = self.convs(x)
+        x = self.convs(self._scaled(x))
         # Grouped output channels are agent-major, so this reshape separates agents in both cases.
         return x.reshape(batch, self.n_agents, -1)
 
+    def _agent_conv_features(self, obs: th.Tensor, agent: int) -> th.Tensor:
+        """One agent's convolutions on its ``(B, C, H, W)`` frames, flattened: ``(B, n_flat)``."""
+        # Into channels_last before scaling: the copy moves uint8 frames, a quarter of the bytes of float ones.
+        x = self._scaled(obs.contiguous(memory_format=th.channels_last))
+        for module in self.convs:
+            x = module.agent_forward(x, agent) if isinstance(module, AgentConv2d) else module(x)
+        return x.flatten(1)
+
+    def _scaled(self, obs: th.Tensor) -> th.Tensor:
+        # One pass for uint8 frames: the product of a uint8 tensor and a Python float is computed in float32.
+        return (obs * self.scale).float()
+
     def forward(self, obs: th.Tensor) -> th.Tensor:
         lead = obs.shape[:-4]
-        x = obs.reshape(-1, self.n_agents, *self.obs_shape).float() * self.scale
+        x = obs.reshape(-1, self.n_agents, *self.obs_shape)
         return self.head(self._conv_features(x)).reshape(*lead, self.n_agents, self.features_dim)
 
 

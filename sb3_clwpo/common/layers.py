@@ -113,3 +113,17 @@ class AgentConv2d(nn.Conv2d):
     ) -> None:
         groups = 1 if shared else n_agents
         super().__init__(in_channels * groups, out_channels * groups, kernel_size, stride, padding, groups=groups)
+        self.agent_out_channels = out_channels
+
+    def agent_forward(self, x: th.Tensor, agent: int) -> th.Tensor:
+        """
+        Agent ``agent``'s convolution alone, on its own ``(B, in_channels, H, W)`` input, in ``channels_last``.
+
+        The same weights as the grouped call (its ``agent``-th block of output channels). On large training batches a
+        loop of these runs faster than one grouped call on CPU (``_AgentConvEncoder``, ``benchmarks/update_kernels.py``).
+        """
+        rows = slice(agent * self.agent_out_channels, (agent + 1) * self.agent_out_channels)
+        weight = self.weight[rows].contiguous(memory_format=th.channels_last)
+        bias = None if self.bias is None else self.bias[rows]
+        x = x.contiguous(memory_format=th.channels_last)
+        return nn.functional.conv2d(x, weight, bias, self.stride, self.padding, self.dilation)

@@ -9,10 +9,27 @@ passes run under the policy's mixed-precision setting, and the centralised criti
 from typing import Any
 
 import torch as th
+from gymnasium import spaces
 from stable_baselines3.common.policies import BasePolicy
 
 from sb3_clwpo.common.precision import autocast
 from sb3_clwpo.common.soft_actor_critic import JointCritic
+
+
+def fused_optimizer_kwargs(
+    optimizer_class: type[th.optim.Optimizer], optimizer_kwargs: dict[str, Any] | None
+) -> dict[str, Any]:
+    """
+    ``optimizer_kwargs`` with ``fused=True`` for Adam and AdamW, unless the caller chose an implementation.
+
+    The fused step updates all of an optimizer's parameters in one kernel; PyTorch's default on CPU loops over them
+    in Python, about ten small operations per tensor. For CLWPO's five optimizers on pistonball_5 (134 tensors,
+    16M parameters) one step of each took 9 ms fused against 50 ms (benchmarks/results/update_kernels.txt).
+    """
+    kwargs = dict(optimizer_kwargs or {})
+    if optimizer_class in (th.optim.Adam, th.optim.AdamW) and "fused" not in kwargs and "foreach" not in kwargs:
+        kwargs["fused"] = True
+    return kwargs
 
 
 class MultiAgentPolicy(BasePolicy):
@@ -22,6 +39,24 @@ class MultiAgentPolicy(BasePolicy):
     mixed_precision: bool
     critic: JointCritic
     critic_target: JointCritic
+
+    def __init__(
+        self,
+        observation_space: spaces.Space,
+        action_space: spaces.Space,
+        optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
+        optimizer_kwargs: dict[str, Any] | None = None,
+        squash_output: bool = False,
+        normalize_images: bool = False,
+    ) -> None:
+        super().__init__(
+            observation_space,
+            action_space,
+            optimizer_class=optimizer_class,
+            optimizer_kwargs=fused_optimizer_kwargs(optimizer_class, optimizer_kwargs),
+            squash_output=squash_output,
+            normalize_images=normalize_images,
+        )
 
     def autocast(self) -> Any:
         """bf16 autocast when mixed precision is on, else a no-op context."""

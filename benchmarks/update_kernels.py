@@ -1,0 +1,127 @@
+"""
+Two kernel choices of the fp32 update on CPU, each against what it replaced, then the whole update before and after.
+
+1. Convolutions: ``_AgentConvEncoder`` runs per-agent weights either as one grouped ``conv2d`` (agents on the
+   channel axis) or as a loop over agents, each a plain ``channels_last`` convolution with its own block of the
+   same weights; it picks the loop for batches of at least ``encoders.PER_AGENT_CONV_MIN_BATCH`` frames per agent.
+   Timed on the NatureCNN encoder (64x64, 2 stacked frames) at acting and training batch sizes.
+2. Adam: PyTorch's default CPU implementation (a Python loop over tensors) against ``fused=True``, which the
+   package's policies now default to (``fused_optimizer_kwargs``), on CLWPO's five optimizers.
+3. One CLWPO update of the `cpu` protocol on each task, before (grouped, unfused) and after (both changes), the two
+   alternating on the same model and replay buffer.
+
+    python benchmarks/update_kernels.py | tee benchmarks/results/update_kernels.txt
+
+Run it alone on the machine.
+"""
+
+import argparse
+import sys
+import time
+from collections.abc import Callable
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from throughput import cpu_description  # benchmarks/ is the script's folder, so it is on sys.path
+from update_phases import warm_model
+
+from sb3_clwpo import CLWPO, make_vec_env
+from sb3_clwpo.common import encoders
+from sb3_clwpo.common.encoders import AgentImageCNN
+
+GROUPED = 10**9  # a PER_AGENT_CONV_MIN_BATCH that no batch reaches: always the grouped call
+
+
+def median_ms(function: Callable[[], object], repeats: int) -> float:
+    function()  # warm-up (oneDNN picks its kernels on the first call of a shape)
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        function()
+        times.append(time.perf_counter() - start)
+    return float(np.median(times)) * 1000
+
+
+def time_encoder(n_agents: int, batch: int, threshold: int, backward: bool, repeats: int) -> float:
+    th.manual_seed(0)
+    encoder = AgentImageCNN(spaces.Box(0, 255, (2, 64, 64), np.uint8), n_agents)
+    obs = th.randint(0, 256, (batch, n_agents, 2, 64, 64), dtype=th.uint8)
+    encoders.PER_AGENT_CONV_MIN_BATCH = threshold
+
+    def step() -> None:
+        if backward:
+            encoder(obs).square().mean().backward()
+        else:
+            with th.no_grad():
+                encoder(obs)
+
+    return median_ms(step, repeats)
+
+
+def clwpo_optimizers(model: CLWPO) -> list[th.optim.Optimizer]:
+    policy = model.policy
+    names = ("world_model", "teammate", "critic", "actor", "value")
+    return [getattr(policy, f"{name}_optimizer") for name in names]
+
+
+def time_adam(kwargs: dict[str, bool]) -> float:
+    """Milliseconds of one step of each of CLWPO's optimizers with ``kwargs``, on copies of its parameters."""
+    model = CLWPO("CnnPolicy", make_vec_env("pistonball_5", n_envs=1, seed=0), seed=0, mixed_precision=False)
+    total = 0.0
+    for optimizer in clwpo_optimizers(model):
+        params = [th.nn.Parameter(p.detach().clone()) for group in optimizer.param_groups for p in group["params"]]
+        for param in params:
+            param.grad = th.randn_like(param)
+        copy = th.optim.Adam(params, lr=3e-4, **kwargs)
+        total += median_ms(copy.step, repeats=10)
+    model.get_env().close()
+    return total
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--batches", type=int, nargs="+", default=[4, 16, 32, 64, 256])
+    parser.add_argument("--tasks", nargs="+", default=["cooperative_pong", "pistonball_5"])
+    parser.add_argument("--n-updates", type=int, default=8)
+    args = parser.parse_args()
+    default = encoders.PER_AGENT_CONV_MIN_BATCH
+    print(f"$ python {' '.join(sys.argv)}")
+    print(f"machine: {cpu_description()}, {th.get_num_threads()} torch threads, torch {th.__version__}, fp32\n")
+    print(f"{'agents':>6} {'frames':>6} {'pass':<13} {'grouped ms':>11} {'per-agent ms':>13} {'ratio':>6}")
+    for n_agents in (2, 5):
+        for batch in args.batches:
+            for backward in (False, True):
+                grouped = time_encoder(n_agents, batch, GROUPED, backward, repeats=9)
+                looped = time_encoder(n_agents, batch, 1, backward, repeats=9)
+                label = "fwd+bwd" if backward else "fwd no_grad"
+                row = f"{n_agents:>6} {batch:>6} {label:<13} {grouped:>11.2f} {looped:>13.2f} {looped / grouped:>6.2f}"
+                print(row, flush=True)
+
+    print("\nOne step of each of CLWPO's five optimizers (pistonball_5, fp32), median of 10:")
+    for name, kwargs in (("for-loop (PyTorch's CPU default)", {"foreach": False}), ("fused", {"fused": True})):
+        print(f"  {name:<34} {time_adam(kwargs):>7.1f} ms", flush=True)
+
+    print(f"\nOne CLWPO update (`cpu` protocol settings), median of {args.n_updates} each, before and after alternating")
+    print(f"on the same model and replay buffer:\n{'task':<18} {'before s':>9} {'after s':>8} {'ratio':>6}")
+    for task in args.tasks:
+        model = warm_model(task, learning_starts=800, mixed_precision=False)
+        optimizers = [*clwpo_optimizers(model), model.ent_coef_optimizer]
+        seconds: dict[bool, list[float]] = {False: [], True: []}
+        for _ in range(args.n_updates):
+            for after, times in seconds.items():
+                encoders.PER_AGENT_CONV_MIN_BATCH = default if after else GROUPED
+                for optimizer in optimizers:
+                    for group in optimizer.param_groups:
+                        group["fused"], group["foreach"] = after, False
+                start = time.perf_counter()
+                model.train(gradient_steps=1, batch_size=model.batch_size)
+                times.append(time.perf_counter() - start)
+        before, after = (float(np.median(seconds[key])) for key in (False, True))
+        print(f"{task:<18} {before:>9.3f} {after:>8.3f} {after / before:>6.2f}", flush=True)
+        model.get_env().close()
+    encoders.PER_AGENT_CONV_MIN_BATCH = default
+
+
+if __name__ == "__main__":
+    main()
