@@ -9,6 +9,10 @@ Two kernel choices of the fp32 update on CPU, each against what it replaced, the
    package's policies now default to (``fused_optimizer_kwargs``), on CLWPO's five optimizers.
 3. One CLWPO update of the `cpu` protocol on each task, before (grouped, unfused) and after (both changes), the two
    alternating on the same model and replay buffer.
+4. MASAC's encoder pass over its (B, 2) windows: both rows in one pass with a graph (before) against row 0 with a
+   graph and row 1 (the next observation, whose features are detached) without one (after), forward and backward.
+5. One MASAC update of the `cpu` protocol on pistonball_5 with the checked-out code (run it at two commits to
+   compare them).
 
     python benchmarks/update_kernels.py | tee benchmarks/results/update_kernels.txt
 
@@ -26,9 +30,10 @@ from gymnasium import spaces
 from throughput import cpu_description  # benchmarks/ is the script's folder, so it is on sys.path
 from update_phases import warm_model
 
-from sb3_clwpo import CLWPO, make_vec_env
+from sb3_clwpo import CLWPO, MASAC, make_vec_env
 from sb3_clwpo.common import encoders
 from sb3_clwpo.common.encoders import AgentImageCNN
+from sb3_clwpo.experiments.config import resolve_hyperparams, split_hyperparams
 
 GROUPED = 10**9  # a PER_AGENT_CONV_MIN_BATCH that no batch reaches: always the grouped call
 
@@ -79,18 +84,28 @@ def time_adam(kwargs: dict[str, bool]) -> float:
     return total
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--batches", type=int, nargs="+", default=[4, 16, 32, 64, 256])
-    parser.add_argument("--tasks", nargs="+", default=["cooperative_pong", "pistonball_5"])
-    parser.add_argument("--n-updates", type=int, default=8)
-    args = parser.parse_args()
-    default = encoders.PER_AGENT_CONV_MIN_BATCH
-    print(f"$ python {' '.join(sys.argv)}")
-    print(f"machine: {cpu_description()}, {th.get_num_threads()} torch threads, torch {th.__version__}, fp32\n")
+def time_masac_encoder(batch: int, repeats: int) -> dict[str, float]:
+    """Milliseconds of MASAC's encoder forward and backward on ``(batch, 2)`` windows of pistonball_5, both ways."""
+    th.manual_seed(0)
+    encoder = AgentImageCNN(spaces.Box(0, 255, (2, 64, 64), np.uint8), 5)
+    obs = th.randint(0, 256, (batch, 2, 5, 2, 64, 64), dtype=th.uint8)
+
+    def one_pass() -> None:
+        encoder(obs)[:, 0].square().mean().backward()
+
+    def row_zero_only() -> None:
+        features = encoder(obs[:, 0])
+        with th.no_grad():
+            encoder(obs[:, 1])
+        features.square().mean().backward()
+
+    return {"both rows with a graph": median_ms(one_pass, repeats), "row 1 without": median_ms(row_zero_only, repeats)}
+
+
+def convs_section(batches: list[int]) -> None:
     print(f"{'agents':>6} {'frames':>6} {'pass':<13} {'grouped ms':>11} {'per-agent ms':>13} {'ratio':>6}")
     for n_agents in (2, 5):
-        for batch in args.batches:
+        for batch in batches:
             for backward in (False, True):
                 grouped = time_encoder(n_agents, batch, GROUPED, backward, repeats=9)
                 looped = time_encoder(n_agents, batch, 1, backward, repeats=9)
@@ -98,17 +113,22 @@ def main() -> None:
                 row = f"{n_agents:>6} {batch:>6} {label:<13} {grouped:>11.2f} {looped:>13.2f} {looped / grouped:>6.2f}"
                 print(row, flush=True)
 
-    print("\nOne step of each of CLWPO's five optimizers (pistonball_5, fp32), median of 10:")
+
+def adam_section() -> None:
+    print("One step of each of CLWPO's five optimizers (pistonball_5, fp32), median of 10:")
     for name, kwargs in (("for-loop (PyTorch's CPU default)", {"foreach": False}), ("fused", {"fused": True})):
         print(f"  {name:<34} {time_adam(kwargs):>7.1f} ms", flush=True)
 
-    print(f"\nOne CLWPO update (`cpu` protocol settings), median of {args.n_updates} each, before and after alternating")
+
+def clwpo_update_section(tasks: list[str], n_updates: int) -> None:
+    default = encoders.PER_AGENT_CONV_MIN_BATCH
+    print(f"One CLWPO update (`cpu` protocol settings), median of {n_updates} each, before and after alternating")
     print(f"on the same model and replay buffer:\n{'task':<18} {'before s':>9} {'after s':>8} {'ratio':>6}")
-    for task in args.tasks:
+    for task in tasks:
         model = warm_model(task, learning_starts=800, mixed_precision=False)
         optimizers = [*clwpo_optimizers(model), model.ent_coef_optimizer]
         seconds: dict[bool, list[float]] = {False: [], True: []}
-        for _ in range(args.n_updates):
+        for _ in range(n_updates):
             for after, times in seconds.items():
                 encoders.PER_AGENT_CONV_MIN_BATCH = default if after else GROUPED
                 for optimizer in optimizers:
@@ -121,6 +141,46 @@ def main() -> None:
         print(f"{task:<18} {before:>9.3f} {after:>8.3f} {after / before:>6.2f}", flush=True)
         model.get_env().close()
     encoders.PER_AGENT_CONV_MIN_BATCH = default
+
+
+def masac_section() -> None:
+    print("MASAC's encoder forward and backward on 128 windows of 2 rows x 5 agents (pistonball_5), median of 9:")
+    for name, ms in time_masac_encoder(128, repeats=9).items():
+        print(f"  {name:<24} {ms:>7.1f} ms", flush=True)
+
+
+def masac_update_section(n_updates: int) -> None:
+    env_kwargs, _, params = split_hyperparams(resolve_hyperparams("masac", "pistonball_5"))
+    params.update(learning_starts=800, mixed_precision=False, seed=0)
+    model = MASAC(params.pop("policy"), make_vec_env("pistonball_5", seed=0, **env_kwargs), **params)
+    model.learn(900)  # random play, then the first updates (allocations, kernels)
+    seconds = median_ms(lambda: model.train(gradient_steps=1, batch_size=model.batch_size), n_updates) / 1000
+    print(f"One MASAC update (`cpu` protocol settings, pistonball_5), median of {n_updates}: {seconds:.3f} s")
+    model.get_env().close()
+
+
+SECTIONS = ("convs", "adam", "clwpo_update", "masac_encoder", "masac_update")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--sections", nargs="+", default=list(SECTIONS), choices=SECTIONS)
+    parser.add_argument("--batches", type=int, nargs="+", default=[4, 16, 32, 64, 256])
+    parser.add_argument("--tasks", nargs="+", default=["cooperative_pong", "pistonball_5"])
+    parser.add_argument("--n-updates", type=int, default=8)
+    args = parser.parse_args()
+    print(f"$ python {' '.join(sys.argv)}")
+    print(f"machine: {cpu_description()}, {th.get_num_threads()} torch threads, torch {th.__version__}, fp32")
+    sections = {
+        "convs": lambda: convs_section(args.batches),
+        "adam": adam_section,
+        "clwpo_update": lambda: clwpo_update_section(args.tasks, args.n_updates),
+        "masac_encoder": masac_section,
+        "masac_update": lambda: masac_update_section(args.n_updates),
+    }
+    for name in args.sections:
+        print()
+        sections[name]()
 
 
 if __name__ == "__main__":

@@ -140,16 +140,20 @@ class MASAC(MultiAgentOffPolicyAlgorithm):
     def _update(self, data: MultiAgentSequenceSamples) -> dict[str, float]:
         """One gradient step of critics (Eq. 3-4), actors (Eq. 2) and temperatures (Eq. 5)."""
         policy, head = self.policy, self.policy.head
-        # One encoder pass over both rows of each window; row 1 is the next observation.
-        features = policy.encode(data.observations)
+        # Row 1 of each window is the next observation. Only row 0's features carry gradient (the critic loss trains the
+        # encoder through the state at t), so row 1 is encoded without a graph: one pass over both rows spent half of
+        # its convolutions' backward pass, 41% of an fp32 update, on frames whose gradient is zero.
+        features = policy.encode(data.observations[:, 0])  # (B, n, F)
+        with th.no_grad():
+            next_features = policy.encode(data.observations[:, 1])
         batch = features.shape[0]
-        state, next_state = features[:, 0].reshape(batch, -1), features[:, 1].detach().reshape(batch, -1)
+        state, next_state = features.reshape(batch, -1), next_features.reshape(batch, -1)
         actions, rewards = data.actions[:, 1], data.rewards[:, 1]
         # A window that crosses a reset (row 1 starts an episode) is not a transition; nor is it for an agent that has left.
         valid = (1.0 - data.is_first[:, 1]).unsqueeze(-1) * data.active[:, 0]
         ent_coef = self.log_ent_coef.detach().exp()
         with th.no_grad():
-            next_sample = policy.act(features[:, 1])
+            next_sample = policy.act(next_features)
         critic_loss, q_value = soft_critic_loss(
             head, policy.q_values, policy.target_q_values, state, next_state, actions, rewards,
             data.terminated[:, 1], valid, next_sample, ent_coef, self.gamma,
@@ -157,7 +161,7 @@ class MASAC(MultiAgentOffPolicyAlgorithm):
         self._step(policy.critic_optimizer, critic_loss, "critic_loss")
 
         # Actors on detached features (the encoder learns from the critic), against the updated critics.
-        sample = policy.act(features[:, 0].detach())
+        sample = policy.act(features.detach())
         actor_terms, entropy, q_pi = soft_actor_loss(head, policy.q_values, state.detach(), actions, sample, ent_coef)
         # Every sampled state trains the actors (no transition is needed), except those of agents that have left.
         acting = data.active[:, 0]
