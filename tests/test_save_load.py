@@ -42,6 +42,34 @@ def test_save_load_same_actions_and_state(model_class, continuous, tmp_path, tin
 
 
 @pytest.mark.parametrize("model_class", MODELS)
+def test_loaded_optimizers_are_fused_adam(model_class, tmp_path, tiny_kwargs) -> None:
+    """A model saved with PyTorch's for-loop Adam (as before the fused default) loads with the fused step."""
+    model = model_class("CnnPolicy", tiny_env(), seed=1, **tiny_kwargs(model_class))
+    assert model.policy.optimizer_kwargs == {"fused": True}
+    assert model.policy.actor_optimizer.param_groups[0]["fused"] is True
+    model.learn(120)
+    for group in model.policy.actor_optimizer.param_groups + model.policy.critic_optimizer.param_groups:
+        group["fused"] = None
+    model.save(tmp_path / "model")
+    loaded = model_class.load(tmp_path / "model", env=tiny_env())
+    for name in ("actor_optimizer", "critic_optimizer"):
+        assert all(group["fused"] is True for group in getattr(loaded.policy, name).param_groups)
+        th.testing.assert_close(
+            getattr(model.policy, name).state_dict()["state"][0]["exp_avg"],
+            getattr(loaded.policy, name).state_dict()["state"][0]["exp_avg"],
+        )
+    loaded.learn(40, reset_num_timesteps=False)  # the fused step runs on the loaded state
+    # An implementation chosen by the user is kept.
+    kwargs = tiny_kwargs(model_class)
+    kwargs["policy_kwargs"] = {**kwargs["policy_kwargs"], "optimizer_kwargs": {"foreach": False}}
+    chosen = model_class("CnnPolicy", tiny_env(), seed=1, **kwargs)
+    chosen.save(tmp_path / "chosen")
+    reloaded = model_class.load(tmp_path / "chosen")
+    assert reloaded.policy.actor_optimizer.param_groups[0]["foreach"] is False
+    assert reloaded.policy.actor_optimizer.param_groups[0]["fused"] is None
+
+
+@pytest.mark.parametrize("model_class", MODELS)
 def test_get_set_parameters_and_set_env(model_class, tiny_kwargs) -> None:
     kwargs = tiny_kwargs(model_class)
     env = tiny_env()

@@ -132,6 +132,20 @@ class MultiAgentAlgorithmMixin:
         :param reset: The env was just reset (or replaced); False when ``learn`` continues the current episodes
         """
 
+    def set_parameters(self, load_path_or_dict: Any, exact_match: bool = True, device: th.device | str = "auto") -> None:
+        """
+        SB3's ``set_parameters`` (which ``load`` calls); then every optimizer of the policy runs the implementation that
+        the policy's ``optimizer_kwargs`` ask for (``fused`` Adam by default, ``fused_optimizer_kwargs``). A loaded
+        optimizer state carries the options it was saved with, so a model saved before Adam was fused here would
+        otherwise keep PyTorch's slower for-loop step.
+        """
+        super().set_parameters(load_path_or_dict, exact_match, device)  # type: ignore[misc]
+        policy = self.policy  # type: ignore[attr-defined]
+        kwargs = getattr(policy, "optimizer_kwargs", None) or {}
+        for optimizer in [value for value in vars(policy).values() if isinstance(value, th.optim.Optimizer)]:
+            for group in optimizer.param_groups:
+                group["fused"], group["foreach"] = kwargs.get("fused"), kwargs.get("foreach")
+
     @classmethod
     def load(cls, path: Any, env: GymEnv | None = None, *args: Any, **kwargs: Any) -> Any:
         """
