@@ -117,6 +117,8 @@ def attention_maps(model: BaseAlgorithm, obs: np.ndarray) -> tuple[list[str], np
     if not layers:
         raise ValueError(f"{type(model).__name__}'s encoder has no convolutions: attention needs a CnnPolicy run.")
     outputs: list[th.Tensor] = []
+    # One copy is a batch of one: the encoder runs its grouped convolutions (below encoders.PER_AGENT_CONV_MIN_BATCH),
+    # so each hook sees every agent's channels of its layer at once.
     handles = [hooked.register_forward_hook(lambda _m, _i, out: outputs.append(out.detach())) for _, hooked in layers]
     try:
         run()
