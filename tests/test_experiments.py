@@ -296,6 +296,19 @@ def test_sweep_skips_finished_runs_and_restarts_cut_off_ones(tmp_path: Path) -> 
     assert run_sweep(jobs, logs, backend) == [] and backend.jobs == []
 
 
+def test_sweep_summary_counts_runs_that_resume(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    sweep_file = tmp_path / "tiny.yml"
+    sweep_file.write_text(yaml.safe_dump({"episodes": 2, "seeds": [0, 1, 2], "algos": ["masac"], "tasks": ["pistonball_5"]}))
+    logs = tmp_path / "logs"
+    jobs = load_sweep(sweep_file)
+    with_checkpoint, without = jobs[0].path(logs), jobs[1].path(logs)
+    (with_checkpoint / "checkpoint").mkdir(parents=True)
+    (with_checkpoint / "checkpoint" / "state.yml").write_text("episodes: 1\n")
+    without.mkdir(parents=True)
+    assert run_sweep(jobs, logs, RecordingBackend(), dry_run=True) == []
+    assert "3 to run (1 cut off, resuming from a checkpoint; 1 cut off before one, starting again)" in capsys.readouterr().out
+
+
 def test_sweep_rejects_unknown_algorithms(tmp_path: Path) -> None:
     sweep_file = tmp_path / "bad.yml"
     sweep_file.write_text(yaml.safe_dump({"episodes": 2, "algos": ["qmix"], "tasks": ["pistonball_5"]}))

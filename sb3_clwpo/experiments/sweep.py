@@ -36,6 +36,7 @@ import yaml
 
 from sb3_clwpo.common.tasks import TASKS
 from sb3_clwpo.experiments import runs
+from sb3_clwpo.experiments.checkpoint import checkpoint_folder
 from sb3_clwpo.experiments.config import deep_merge
 from sb3_clwpo.experiments.registry import ALGOS
 
@@ -230,10 +231,13 @@ def run_sweep(
     """
     log_folder = Path(log_folder)
     todo = [job for job in jobs if not runs.is_finished(job.path(log_folder))]
-    restarts = sum(1 for job in todo if job.path(log_folder).exists())
+    # A cut-off run resumes from its checkpoint (``train`` checks that it is of the same configuration); one cut off
+    # before its first checkpoint starts again.
+    cut_off = [job for job in todo if job.path(log_folder).exists()]
+    resuming = sum(1 for job in cut_off if checkpoint_folder(job.path(log_folder)) is not None)
     print(
         f"[sweep] {len(jobs)} runs: {len(jobs) - len(todo)} finished (skipped), {len(todo)} to run "
-        f"({restarts} cut off, restarting from scratch).",
+        f"({resuming} cut off, resuming from a checkpoint; {len(cut_off) - resuming} cut off before one, starting again).",
         flush=True,
     )
     if dry_run:
