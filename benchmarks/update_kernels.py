@@ -4,7 +4,9 @@ Two kernel choices of the fp32 update on CPU, each against what it replaced, the
 1. Convolutions: ``_AgentConvEncoder`` runs per-agent weights either as one grouped ``conv2d`` (agents on the
    channel axis) or as a loop over agents, each a plain ``channels_last`` convolution with its own block of the
    same weights; it picks the loop for batches of at least ``encoders.PER_AGENT_CONV_MIN_BATCH`` frames per agent.
-   Timed on the NatureCNN encoder (64x64, 2 stacked frames) at acting and training batch sizes.
+   Timed on the NatureCNN encoder (64x64, 2 stacked frames) at acting and training batch sizes; with ``--bf16``
+   (CPUs with native bf16 only) under bf16 autocast with ``channels_last`` weights, as mixed precision runs it, where
+   the package keeps the grouped call: this measures whether the loop would pay there too.
 2. Adam: PyTorch's default CPU implementation (a Python loop over tensors) against ``fused=True``, which the
    package's policies now default to (``fused_optimizer_kwargs``), on CLWPO's five optimizers.
 3. One CLWPO update of the `cpu` protocol on each task, before (grouped, unfused) and after (both changes), the two
@@ -15,6 +17,7 @@ Two kernel choices of the fp32 update on CPU, each against what it replaced, the
    compare them).
 
     python benchmarks/update_kernels.py | tee benchmarks/results/update_kernels.txt
+    python benchmarks/update_kernels.py --sections convs --bf16   # on a CPU with AVX512-BF16 or AMX
 
 Run it alone on the machine.
 """
@@ -33,6 +36,7 @@ from update_phases import warm_model
 from sb3_clwpo import CLWPO, MASAC, make_vec_env
 from sb3_clwpo.common import encoders
 from sb3_clwpo.common.encoders import AgentImageCNN
+from sb3_clwpo.common.precision import autocast, bf16_supported
 from sb3_clwpo.experiments.config import resolve_hyperparams, split_hyperparams
 
 GROUPED = 10**9  # a PER_AGENT_CONV_MIN_BATCH that no batch reaches: always the grouped call
@@ -48,18 +52,21 @@ def median_ms(function: Callable[[], object], repeats: int) -> float:
     return float(np.median(times)) * 1000
 
 
-def time_encoder(n_agents: int, batch: int, threshold: int, backward: bool, repeats: int) -> float:
+def time_encoder(n_agents: int, batch: int, threshold: int, backward: bool, repeats: int, bf16: bool = False) -> float:
     th.manual_seed(0)
     encoder = AgentImageCNN(spaces.Box(0, 255, (2, 64, 64), np.uint8), n_agents)
+    if bf16:
+        encoder.to(memory_format=th.channels_last)  # type: ignore[call-overload]  # as CLWPOPolicy does under bf16
     obs = th.randint(0, 256, (batch, n_agents, 2, 64, 64), dtype=th.uint8)
     encoders.PER_AGENT_CONV_MIN_BATCH = threshold
 
     def step() -> None:
-        if backward:
-            encoder(obs).square().mean().backward()
-        else:
-            with th.no_grad():
-                encoder(obs)
+        with autocast(th.device("cpu"), bf16):
+            if backward:
+                encoder(obs).float().square().mean().backward()
+            else:
+                with th.no_grad():
+                    encoder(obs)
 
     return median_ms(step, repeats)
 
@@ -102,13 +109,20 @@ def time_masac_encoder(batch: int, repeats: int) -> dict[str, float]:
     return {"both rows with a graph": median_ms(one_pass, repeats), "row 1 without": median_ms(row_zero_only, repeats)}
 
 
-def convs_section(batches: list[int]) -> None:
+def convs_section(batches: list[int], bf16: bool) -> None:
+    if bf16:
+        if not bf16_supported(th.device("cpu")):
+            print("bf16: this CPU has no native bf16, nothing to time")
+            return
+        print("under bf16 autocast, channels_last weights:")
+        # The package keeps the grouped call under autocast; lift that here so that both paths are timed.
+        encoders._per_agent_convs = lambda batch, device: batch >= encoders.PER_AGENT_CONV_MIN_BATCH
     print(f"{'agents':>6} {'frames':>6} {'pass':<13} {'grouped ms':>11} {'per-agent ms':>13} {'ratio':>6}")
     for n_agents in (2, 5):
         for batch in batches:
             for backward in (False, True):
-                grouped = time_encoder(n_agents, batch, GROUPED, backward, repeats=9)
-                looped = time_encoder(n_agents, batch, 1, backward, repeats=9)
+                grouped = time_encoder(n_agents, batch, GROUPED, backward, repeats=9, bf16=bf16)
+                looped = time_encoder(n_agents, batch, 1, backward, repeats=9, bf16=bf16)
                 label = "fwd+bwd" if backward else "fwd no_grad"
                 row = f"{n_agents:>6} {batch:>6} {label:<13} {grouped:>11.2f} {looped:>13.2f} {looped / grouped:>6.2f}"
                 print(row, flush=True)
@@ -168,11 +182,12 @@ def main() -> None:
     parser.add_argument("--batches", type=int, nargs="+", default=[4, 16, 32, 64, 256])
     parser.add_argument("--tasks", nargs="+", default=["cooperative_pong", "pistonball_5"])
     parser.add_argument("--n-updates", type=int, default=8)
+    parser.add_argument("--bf16", action="store_true", help="the convs section under bf16 autocast (native bf16 CPUs)")
     args = parser.parse_args()
     print(f"$ python {' '.join(sys.argv)}")
     print(f"machine: {cpu_description()}, {th.get_num_threads()} torch threads, torch {th.__version__}, fp32")
     sections = {
-        "convs": lambda: convs_section(args.batches),
+        "convs": lambda: convs_section(args.batches, args.bf16),
         "adam": adam_section,
         "clwpo_update": lambda: clwpo_update_section(args.tasks, args.n_updates),
         "masac_encoder": masac_section,
