@@ -15,6 +15,9 @@ Two kernel choices of the fp32 update on CPU, each against what it replaced, the
    graph and row 1 (the next observation, whose features are detached) without one (after), forward and backward.
 5. One MASAC update of the `cpu` protocol on pistonball_5 with the checked-out code (run it at two commits to
    compare them).
+6. ``channels_last`` inputs against the default layout for the convolutions that all agents share: a shared-weight
+   encoder's (``share_agent_params``, agents folded into the batch) and the pixel decoder's transposed ones
+   (``ObservationDecoder``: MAMBA, CLWPO-rec_obs), forward and backward.
 
     python benchmarks/update_kernels.py | tee benchmarks/results/update_kernels.txt
     python benchmarks/update_kernels.py --sections convs --bf16   # on a CPU with AVX512-BF16 or AMX
@@ -31,9 +34,11 @@ import numpy as np
 import torch as th
 from gymnasium import spaces
 from throughput import cpu_description  # benchmarks/ is the script's folder, so it is on sys.path
+from torch import nn
 from update_phases import warm_model
 
 from sb3_clwpo import CLWPO, MASAC, make_vec_env
+from sb3_clwpo.clwpo.world_model import ObservationDecoder
 from sb3_clwpo.common import encoders
 from sb3_clwpo.common.encoders import AgentImageCNN
 from sb3_clwpo.common.precision import autocast, bf16_supported
@@ -173,7 +178,25 @@ def masac_update_section(n_updates: int) -> None:
     model.get_env().close()
 
 
-SECTIONS = ("convs", "adam", "clwpo_update", "masac_encoder", "masac_update")
+def channels_last_section() -> None:
+    print("channels_last input against the default layout, forward and backward, median of 7:")
+    print(f"{'module':<44} {'default ms':>11} {'channels_last ms':>17} {'ratio':>6}")
+    cases: list[tuple[str, nn.Module, th.Tensor]] = []
+    for n_agents, batch in ((5, 4), (5, 64), (5, 256), (2, 256)):
+        encoder = AgentImageCNN(spaces.Box(0, 255, (2, 64, 64), np.uint8), n_agents, shared=True)
+        label = f"shared encoder convs, {n_agents} agents x {batch} frames"
+        cases.append((label, encoder.convs, th.rand(batch * n_agents, 2, 64, 64)))
+    decoder = ObservationDecoder(spaces.Box(0, 255, (1, 64, 64), np.uint8), 5, 256, 256)
+    cases.append(("decoder deconvs, 160 windows x 5 agents", decoder.deconv, th.randn(800, 64, 4, 4)))
+    for label, module, x in cases:
+        times = []
+        for memory_format in (th.contiguous_format, th.channels_last):
+            inputs = x.contiguous(memory_format=memory_format)
+            times.append(median_ms(lambda: module(inputs).square().mean().backward(), repeats=7))  # noqa: B023
+        print(f"{label:<44} {times[0]:>11.1f} {times[1]:>17.1f} {times[1] / times[0]:>6.2f}", flush=True)
+
+
+SECTIONS = ("convs", "adam", "clwpo_update", "masac_encoder", "masac_update", "channels_last")
 
 
 def main() -> None:
@@ -192,6 +215,7 @@ def main() -> None:
         "clwpo_update": lambda: clwpo_update_section(args.tasks, args.n_updates),
         "masac_encoder": masac_section,
         "masac_update": lambda: masac_update_section(args.n_updates),
+        "channels_last": channels_last_section,
     }
     for name in args.sections:
         print()

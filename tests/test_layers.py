@@ -97,6 +97,16 @@ def test_per_agent_conv_path_equals_the_grouped_path(
         th.testing.assert_close(fast, reference, atol=1e-5 * float(reference.abs().max()), rtol=1e-3)
 
 
+def test_shared_encoder_features_do_not_depend_on_the_batch_layout() -> None:
+    """Training batches of a shared-weight encoder run in channels_last: the same features as one frame at a time."""
+    th.manual_seed(0)
+    space = spaces.Box(0, 255, (2, 36, 36), np.uint8)
+    encoder = AgentImageCNN(space, 2, 16, shared=True)
+    obs = th.as_tensor(np.stack([[space.sample() for _ in range(2)] for _ in range(encoders.PER_AGENT_CONV_MIN_BATCH)]))
+    one_by_one = th.cat([encoder(obs[row : row + 1]) for row in range(len(obs))])
+    th.testing.assert_close(encoder(obs), one_by_one, atol=1e-5, rtol=1e-4)
+
+
 def test_adam_is_fused_unless_an_implementation_is_chosen() -> None:
     assert fused_optimizer_kwargs(th.optim.Adam, None) == {"fused": True}
     assert fused_optimizer_kwargs(th.optim.AdamW, {"eps": 1e-5}) == {"eps": 1e-5, "fused": True}

@@ -24,10 +24,10 @@ def is_pixel_space(space: spaces.Space) -> bool:
 
 
 # Training batches of at least this many frames per agent run the agents' convolutions one agent at a time, in
-# channels_last, rather than as one grouped convolution: on CPU in fp32 the loop took 0.59x the grouped call's time
-# forward and backward for 5 agents x 256 frames, 0.89x for 2 agents, while acting batches (a few frames) are faster
+# channels_last, rather than as one grouped convolution: on CPU in fp32 the loop took 0.46x the grouped call's time
+# forward and backward for 5 agents x 256 frames, 0.73x for 2 agents, while acting batches (a few frames) are faster
 # grouped (benchmarks/results/update_kernels.txt). Under bf16 autocast the grouped channels_last call stays, as
-# measured for mixed precision (benchmarks/throughput.py).
+# measured for mixed precision (benchmarks/throughput.py). Shared weights take channels_last from the same size.
 PER_AGENT_CONV_MIN_BATCH = 64
 
 
@@ -83,6 +83,10 @@ class _AgentConvEncoder(AgentEncoder):
             return th.stack([self._agent_conv_features(obs[:, agent], agent) for agent in range(self.n_agents)], dim=1)
         if self.shared:
             x = obs.reshape(batch * self.n_agents, channels, height, width)
+            if batch >= PER_AGENT_CONV_MIN_BATCH:
+                # One convolution for all agents: on training batches channels_last ran it forward and backward in
+                # 0.54-0.70x the time of the default layout (64-256 frames per agent, benchmarks/update_kernels.py).
+                x = x.contiguous(memory_format=th.channels_last)
         else:
             x = obs.reshape(batch, self.n_agents * channels, height, width)
         x = self.convs(self._scaled(x))
