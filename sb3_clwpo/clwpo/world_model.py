@@ -326,7 +326,7 @@ class ObservationDecoder(nn.Module):
         x = th.cat([features, ids], dim=-1).flatten(0, -2)
         if self.pixels:
             _, height, width = self.obs_shape
-            # channels_last: the transposed convolutions ran forward and backward in 0.64x the time of the default
+            # channels_last: the transposed convolutions ran forward and backward in 0.52x the time of the default
             # layout for 800 frames (benchmarks/update_kernels.py). The frames returned keep its strides (not contiguous).
             x = self.fc(x).view(-1, 64, height // 16, width // 16).contiguous(memory_format=th.channels_last)
             x = self.deconv(x)

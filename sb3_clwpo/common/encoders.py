@@ -85,7 +85,7 @@ class _AgentConvEncoder(AgentEncoder):
             x = obs.reshape(batch * self.n_agents, channels, height, width)
             if batch >= PER_AGENT_CONV_MIN_BATCH:
                 # One convolution for all agents: on training batches channels_last ran it forward and backward in
-                # 0.54-0.70x the time of the default layout (64-256 frames per agent, benchmarks/update_kernels.py).
+                # 0.43-0.70x the time of the default layout (64-256 frames per agent, benchmarks/update_kernels.py).
                 x = x.contiguous(memory_format=th.channels_last)
         else:
             x = obs.reshape(batch, self.n_agents * channels, height, width)
