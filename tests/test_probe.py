@@ -23,6 +23,7 @@ from sb3_clwpo.experiments.probe import (
     probe,
     probe_env,
     report_path,
+    soft_returns,
 )
 from sb3_clwpo.experiments.probe_state import ridge_r2, screen_width, state_reader
 from sb3_clwpo.experiments.train import train
@@ -72,6 +73,7 @@ def test_clwpo_report_on_cooperative_pong(clwpo_pong: Path) -> None:
     assert report["episodes_played"] >= 2 and report["steps_played"] >= 60 and report["q_return_episodes"] == 2
     assert report["q_return_rows"] % 2 == 0 and report["q_return_rows"] <= 2 * report["steps_played"]
     check_ranges(report)
+    assert -1.0 <= report["q_soft_return_corr"] <= 1.0 and report["mean_soft_return"] >= report["mean_return"]
     policy = TINY_CLWPO["policy_kwargs"]
     assert report["encoder_dim"] == policy["embed_dim"]
     assert report["actor_input_dim"] == policy["hidden_dim"] + policy["local_dim"] + policy["embed_dim"]
@@ -170,6 +172,8 @@ def test_clwpo_inputs_are_what_the_policy_acts_on(clwpo_pong: Path) -> None:
     np.testing.assert_allclose(inputs.actor_input[..., 24:], inputs.encoder)  # [h, s, e]
     np.testing.assert_allclose(inputs.critic_input, inputs.actor_input.reshape(steps, -1))
     assert inputs.q.shape == (steps, 2) and np.isfinite(inputs.q).all()
+    # The policy's entropy at each state, between a deterministic and a uniform policy over pong's 3 actions.
+    assert inputs.entropy.shape == (steps, 2) and (inputs.entropy >= 0).all() and (inputs.entropy <= np.log(3) + 1e-6).all()
     # The taken action's Q is one of the critic's per-action values.
     assert not np.allclose(inputs.q, inputs.q[:, :1])
 
@@ -206,6 +210,14 @@ def test_masac_inputs(masac_pistonball: Path) -> None:
 def test_discounted_returns() -> None:
     rewards = np.array([[1.0, 0.0], [0.0, 0.0], [2.0, -10.0]])
     np.testing.assert_allclose(discounted_returns(rewards, 0.5), [[1.5, -2.5], [1.0, -5.0], [2.0, -10.0]])
+
+
+def test_soft_returns_add_the_discounted_entropy_bonus_of_each_next_state() -> None:
+    rewards, entropy = np.array([[1.0], [2.0], [3.0]]), np.array([[0.5], [1.0], [2.0]])
+    # By hand with alpha 0.1, gamma 0.5: G_2 = 3, G_1 = 2 + 0.5 (0.1 * 2.0 + 3) = 3.6, G_0 = 1 + 0.5 (0.1 * 1.0 + 3.6) = 2.85.
+    np.testing.assert_allclose(soft_returns(rewards, entropy, np.array([0.1]), 0.5), [[2.85], [3.6], [3.0]])
+    # Zero temperature: the rewards' discounted return.
+    np.testing.assert_allclose(soft_returns(rewards, entropy, np.array([0.0]), 0.5), discounted_returns(rewards, 0.5))
 
 
 # --- game state and read-outs ------------------------------------------------------------------------------

@@ -9,7 +9,11 @@ run's env settings (``config.yml``), runs the model's networks over each whole e
    ``G_t = sum_k gamma^k r_{t+1+k}`` (rewards only: the soft Q also counts entropy bonuses, and time-limit
    ends are not bootstrapped), as ``corr(Q, G)`` over all agents and rows, with the means of both, and for
    discrete actions the action gap ``max_a Q - min_a Q`` of each agent's own actions (the first critic's),
-   averaged over those rows: whether the critics rank actions at all;
+   averaged over those rows: whether the critics rank actions at all. Beside it ``corr(Q, G_soft)`` against what
+   the soft Q estimates (Eq. 3-4): ``G_soft_t = r_{t+1} + gamma (alpha_i H_i(s_{t+1}) + G_soft_{t+1})`` with agent
+   ``i``'s temperature and its policy's entropy at each next state (exact for discrete actions, the sampled
+   ``-log pi`` for continuous ones): a low ``corr(Q, G)`` with a high ``corr(Q, G_soft)`` is a critic that tracks
+   entropy bonuses more than rewards;
 2. between-state spread of the actor's input and of the critics' input: the std over states of each
    dimension, averaged over dimensions (and agents), with the mean ``|value|`` per dimension for scale;
 3. ridge R^2 of the task's decision variables (``probe_state``) from the encoder output, the actor's input
@@ -72,6 +76,7 @@ class Inputs(NamedTuple):
     critic_input: np.ndarray  # (T, n * F)
     q: np.ndarray  # (T, n)
     gap: np.ndarray  # (T, n) max_a Q - min_a Q of the own actions; nan for continuous actions
+    entropy: np.ndarray  # (T, n) the actor's entropy at each state (a sampled -log pi for continuous actions)
 
 
 def algos_of(classes: Sequence[str]) -> list[str]:
@@ -203,7 +208,8 @@ def clwpo_inputs(model: BaseAlgorithm, episode: Episode) -> Inputs:
     features = policy.representation.features(posterior.hidden, posterior.local_mean, posterior.embed)[0]  # (T, n, F)
     critic = features.flatten(-2)
     q, gap = _taken_q(model, critic, actions)
-    return Inputs(*(x.float().cpu().numpy().astype(np.float64) for x in (posterior.embed[0], features, critic, q, gap)))
+    arrays = (posterior.embed[0], features, critic, q, gap, _entropy(model, features))
+    return Inputs(*(x.float().cpu().numpy().astype(np.float64) for x in arrays))
 
 
 @th.no_grad()
@@ -214,8 +220,30 @@ def masac_inputs(model: BaseAlgorithm, episode: Episode, chunk: int = 512) -> In
     features = th.cat([policy.encode(part) for part in obs.split(chunk)])  # (T, n, F)
     critic = features.flatten(-2)
     q, gap = _taken_q(model, critic, th.as_tensor(episode.actions, device=policy.device))
-    arrays = [x.float().cpu().numpy().astype(np.float64) for x in (features, critic, q, gap)]
+    arrays = [x.float().cpu().numpy().astype(np.float64) for x in (features, critic, q, gap, _entropy(model, features))]
     return Inputs(arrays[0], *arrays)
+
+
+def _entropy(model: BaseAlgorithm, features: th.Tensor) -> th.Tensor:
+    """Each agent's policy entropy at each state, ``(T, n, F) -> (T, n)``: exact (discrete) or a sampled ``-log pi``."""
+    sample = model.policy.act(features)  # type: ignore[operator]
+    if sample.probs is not None and sample.log_probs is not None:
+        return -(sample.probs * sample.log_probs).sum(-1)
+    return -sample.log_prob
+
+
+def soft_returns(rewards: np.ndarray, entropy: np.ndarray, alpha: np.ndarray, gamma: float) -> np.ndarray:
+    """
+    What a soft Q estimates (Eq. 3-4): ``G_t = r_{t+1} + gamma (alpha H(s_{t+1}) + G_{t+1})`` over one episode, ``(T, n)``.
+
+    :param rewards: ``(T, n)`` the reward after each row's action
+    :param entropy: ``(T, n)`` each agent's policy entropy at each row's state (row ``t + 1`` is ``s_{t+1}``)
+    :param alpha: ``(n,)`` the temperatures
+    :param gamma: Discount factor
+    """
+    bonus = np.zeros_like(rewards)
+    bonus[:-1] = alpha * entropy[1:]  # no next state after the last row
+    return discounted_returns(rewards + gamma * bonus, gamma)
 
 
 def discounted_returns(rewards: np.ndarray, gamma: float) -> np.ndarray:
@@ -298,7 +326,12 @@ def probe(
     inputs = [(clwpo_inputs if hasattr(model.policy, "representation") else masac_inputs)(model, ep) for ep in played]
 
     q = np.concatenate([x.q for x in inputs[:episodes]])
-    g = np.concatenate([discounted_returns(ep.rewards, model.gamma) for ep in played[:episodes]])  # type: ignore[attr-defined]
+    gamma: float = model.gamma  # type: ignore[attr-defined]
+    alpha = model.log_ent_coef.detach().exp().cpu().numpy().astype(np.float64)  # type: ignore[attr-defined]
+    g = np.concatenate([discounted_returns(ep.rewards, gamma) for ep in played[:episodes]])
+    g_soft = np.concatenate(
+        [soft_returns(ep.rewards, x.entropy, alpha, gamma) for ep, x in zip(played[:episodes], inputs[:episodes], strict=True)]
+    )
     actor = np.concatenate([x.actor_input for x in inputs])
     critic = np.concatenate([x.critic_input for x in inputs])
     report: dict[str, Any] = {
@@ -310,14 +343,16 @@ def probe(
         "seed": config.get("seed"),
         "probe_seed": seed,
         "agents": list(agents),
-        "gamma": float(model.gamma),  # type: ignore[attr-defined]
-        "alpha": [float(a) for a in model.log_ent_coef.detach().exp().cpu()],  # type: ignore[attr-defined]
+        "gamma": float(gamma),
+        "alpha": [float(a) for a in alpha],
         "episodes_played": len(played),
         "steps_played": int(sum(len(ep.rewards) for ep in played)),
         "terminated_episodes": int(sum(ep.terminated for ep in played)),
         "q_return_episodes": min(episodes, len(played)),
         "q_return_rows": int(q.size),
         "q_return_corr": correlation(q, g),
+        "q_soft_return_corr": correlation(q, g_soft),
+        "mean_soft_return": float(g_soft.mean()),
         "mean_q": float(q.mean()),
         "action_gap": float(np.concatenate([x.gap for x in inputs[:episodes]]).mean()),
         "mean_return": float(g.mean()),
@@ -359,6 +394,8 @@ def format_report(report: Mapping[str, Any]) -> str:
         f"   corr(Q, G) {_num(report['q_return_corr'])} | mean Q {_num(report['mean_q'])} | "
         f"mean G {_num(report['mean_return'])} | action gap (max_a Q - min_a Q) {_num(report['action_gap'])}",
         "   (G sums rewards only: the soft Q also counts entropy bonuses; time-limit ends are not bootstrapped)",
+        f"   corr(Q, G_soft) {_num(report['q_soft_return_corr'])} | mean G_soft {_num(report['mean_soft_return'])} "
+        "(G_soft adds gamma alpha_i H_i(s') at each step, what the soft Q estimates)",
         "",
         "2. Between-state spread of the inputs (std over states per dimension, averaged over dimensions and agents)",
         "   input             | dims | std   | mean |value|",
