@@ -27,7 +27,6 @@ import torch as th
 from torch import nn
 
 from sb3_clwpo.clwpo.lambda_return import lambda_returns
-from sb3_clwpo.common.distributions import CategoricalHead
 
 if TYPE_CHECKING:
     from sb3_clwpo.clwpo.policies import CLWPOPolicy
@@ -112,11 +111,7 @@ def imagine(
             features.append(representation.features(hidden, local, embed))
             rewards.append(reward.diagonal(dim1=-2, dim2=-1))  # agent i's reward in its own trajectory
             continues.append(cont)
-            if isinstance(head, CategoricalHead):
-                assert own.probs is not None and own.log_probs is not None
-                entropies.append(-(own.probs * own.log_probs).sum(-1))
-            else:
-                entropies.append(-own.log_prob)
+            entropies.append(own.entropy())
         all_features = th.stack(features)  # (H + 1, N, self, n, F)
         # Frozen, but not without gradient: v(s_h) bootstraps the returns the actor is trained through.
         with policy.autocast():

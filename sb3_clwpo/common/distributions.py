@@ -28,6 +28,15 @@ class ActionSample(NamedTuple):
     probs: th.Tensor | None  # discrete: (..., n, A); continuous: None
     log_probs: th.Tensor | None  # discrete: (..., n, A) log-probabilities of every action; continuous: None
 
+    def entropy(self) -> th.Tensor:
+        """
+        The policy's entropy, ``(..., n)``: exact for discrete actions; for continuous ones ``-log pi(a)`` of the
+        sampled action, its one-sample estimate (tanh-Gaussian entropy has no closed form).
+        """
+        if self.probs is not None and self.log_probs is not None:
+            return -(self.probs * self.log_probs).sum(-1)
+        return -self.log_prob
+
 
 class CategoricalHead:
     """Categorical distribution over ``n_actions`` from logits ``(..., n, n_actions)``."""

@@ -188,10 +188,9 @@ def soft_actor_loss(
         with th.no_grad():
             q_pi = _min_q(q_function, state, action_enc)
         assert sample.probs is not None and sample.log_probs is not None
-        entropy = -(sample.probs * sample.log_probs).sum(-1)
-        return -soft_state_value(q_pi, ent_coef, sample.log_probs, sample.probs), entropy, q_pi
+        return -soft_state_value(q_pi, ent_coef, sample.log_probs, sample.probs), sample.entropy(), q_pi
     q_pi = _min_q(q_function, state, action_enc, own_actions=sample.action).squeeze(-1)
-    return -soft_state_value(q_pi, ent_coef, sample.log_prob), -sample.log_prob, q_pi.detach()
+    return -soft_state_value(q_pi, ent_coef, sample.log_prob), sample.entropy(), q_pi.detach()
 
 
 def action_gaps(q_values: th.Tensor) -> th.Tensor:

@@ -226,10 +226,7 @@ def masac_inputs(model: BaseAlgorithm, episode: Episode, chunk: int = 512) -> In
 
 def _entropy(model: BaseAlgorithm, features: th.Tensor) -> th.Tensor:
     """Each agent's policy entropy at each state, ``(T, n, F) -> (T, n)``: exact (discrete) or a sampled ``-log pi``."""
-    sample = model.policy.act(features)  # type: ignore[operator]
-    if sample.probs is not None and sample.log_probs is not None:
-        return -(sample.probs * sample.log_probs).sum(-1)
-    return -sample.log_prob
+    return model.policy.act(features).entropy()  # type: ignore[operator]
 
 
 def soft_returns(rewards: np.ndarray, entropy: np.ndarray, alpha: np.ndarray, gamma: float) -> np.ndarray:
