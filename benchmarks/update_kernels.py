@@ -42,9 +42,9 @@ from sb3_clwpo.clwpo.world_model import ObservationDecoder
 from sb3_clwpo.common import encoders
 from sb3_clwpo.common.encoders import AgentImageCNN
 from sb3_clwpo.common.precision import autocast, bf16_supported
-from sb3_clwpo.experiments.config import resolve_hyperparams, split_hyperparams
 
 GROUPED = 10**9  # a PER_AGENT_CONV_MIN_BATCH that no batch reaches: always the grouped call
+DEFAULT_MIN_BATCH = encoders.PER_AGENT_CONV_MIN_BATCH  # the package's threshold, restored after each section
 
 
 def median_ms(function: Callable[[], object], repeats: int) -> float:
@@ -115,22 +115,26 @@ def time_masac_encoder(batch: int, repeats: int) -> dict[str, float]:
 
 
 def convs_section(batches: list[int], bf16: bool) -> None:
+    if bf16 and not bf16_supported(th.device("cpu")):
+        print("bf16: this CPU has no native bf16, nothing to time")
+        return
+    choose = encoders._per_agent_convs
     if bf16:
-        if not bf16_supported(th.device("cpu")):
-            print("bf16: this CPU has no native bf16, nothing to time")
-            return
         print("under bf16 autocast, channels_last weights:")
         # The package keeps the grouped call under autocast; lift that here so that both paths are timed.
         encoders._per_agent_convs = lambda batch, device: batch >= encoders.PER_AGENT_CONV_MIN_BATCH
     print(f"{'agents':>6} {'frames':>6} {'pass':<13} {'grouped ms':>11} {'per-agent ms':>13} {'ratio':>6}")
-    for n_agents in (2, 5):
-        for batch in batches:
-            for backward in (False, True):
-                grouped = time_encoder(n_agents, batch, GROUPED, backward, repeats=9, bf16=bf16)
-                looped = time_encoder(n_agents, batch, 1, backward, repeats=9, bf16=bf16)
-                label = "fwd+bwd" if backward else "fwd no_grad"
-                row = f"{n_agents:>6} {batch:>6} {label:<13} {grouped:>11.2f} {looped:>13.2f} {looped / grouped:>6.2f}"
-                print(row, flush=True)
+    try:
+        for n_agents in (2, 5):
+            for batch in batches:
+                for backward in (False, True):
+                    grouped = time_encoder(n_agents, batch, GROUPED, backward, repeats=9, bf16=bf16)
+                    looped = time_encoder(n_agents, batch, 1, backward, repeats=9, bf16=bf16)
+                    label = "fwd+bwd" if backward else "fwd no_grad"
+                    row = f"{n_agents:>6} {batch:>6} {label:<13} {grouped:>11.2f} {looped:>13.2f} {looped / grouped:>6.2f}"
+                    print(row, flush=True)
+    finally:
+        encoders._per_agent_convs, encoders.PER_AGENT_CONV_MIN_BATCH = choose, DEFAULT_MIN_BATCH
 
 
 def adam_section() -> None:
@@ -140,7 +144,7 @@ def adam_section() -> None:
 
 
 def clwpo_update_section(tasks: list[str], n_updates: int) -> None:
-    default = encoders.PER_AGENT_CONV_MIN_BATCH
+    default = DEFAULT_MIN_BATCH
     print(f"One CLWPO update (`cpu` protocol settings), median of {n_updates} each, before and after alternating")
     print(f"on the same model and replay buffer:\n{'task':<18} {'before s':>9} {'after s':>8} {'ratio':>6}")
     for task in tasks:
@@ -169,10 +173,7 @@ def masac_section() -> None:
 
 
 def masac_update_section(n_updates: int) -> None:
-    env_kwargs, _, params = split_hyperparams(resolve_hyperparams("masac", "pistonball_5"))
-    params.update(learning_starts=800, mixed_precision=False, seed=0)
-    model = MASAC(params.pop("policy"), make_vec_env("pistonball_5", seed=0, **env_kwargs), **params)
-    model.learn(900)  # random play, then the first updates (allocations, kernels)
+    model = warm_model("pistonball_5", learning_starts=800, mixed_precision=False, algo_class=MASAC)
     seconds = median_ms(lambda: model.train(gradient_steps=1, batch_size=model.batch_size), n_updates) / 1000
     print(f"One MASAC update (`cpu` protocol settings, pistonball_5), median of {n_updates}: {seconds:.3f} s")
     model.get_env().close()

@@ -45,11 +45,11 @@ def timed(function: Callable[..., Any], totals: dict[str, float], label: str) ->
     return wrapper
 
 
-def warm_model(task: str, learning_starts: int, mixed_precision: bool) -> CLWPO:
-    """CLWPO with the `cpu` protocol's settings for ``task`` (batch, sequence length, env pipeline), updates under way."""
-    env_kwargs, _, params = split_hyperparams(resolve_hyperparams("clwpo", task))
+def warm_model(task: str, learning_starts: int, mixed_precision: bool, algo_class: type[Any] = CLWPO) -> Any:
+    """CLWPO (or ``algo_class``) with the `cpu` protocol's settings for ``task`` (batch, env pipeline), updates under way."""
+    env_kwargs, _, params = split_hyperparams(resolve_hyperparams(algo_class.__name__.lower(), task))
     params.update(learning_starts=learning_starts, mixed_precision=mixed_precision, seed=0)
-    model = CLWPO(params.pop("policy"), make_vec_env(task, seed=0, **env_kwargs), **params)
+    model = algo_class(params.pop("policy"), make_vec_env(task, seed=0, **env_kwargs), **params)
     model.learn(learning_starts + 100)  # fills the buffer and runs the first updates (allocations, kernels)
     return model
 
