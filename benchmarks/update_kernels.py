@@ -5,12 +5,13 @@ Two kernel choices of the fp32 update on CPU, each against what it replaced, the
    channel axis) or as a loop over agents, each a plain ``channels_last`` convolution with its own block of the
    same weights; it picks the loop for batches of at least ``encoders.PER_AGENT_CONV_MIN_BATCH`` frames per agent.
    Timed on the NatureCNN encoder (64x64, 2 stacked frames) at acting and training batch sizes; with ``--bf16``
-   (CPUs with native bf16 only) under bf16 autocast with ``channels_last`` weights, as mixed precision runs it, where
-   the package keeps the grouped call: this measures whether the loop would pay there too.
+   (CPUs with native bf16 only) under bf16 autocast with ``channels_last`` weights, as mixed precision runs it (the
+   loop from ``encoders.PER_AGENT_CONV_MIN_BATCH_BF16`` frames per agent there).
 2. Adam: PyTorch's default CPU implementation (a Python loop over tensors) against ``fused=True``, which the
    package's policies now default to (``fused_optimizer_kwargs``), on CLWPO's five optimizers.
 3. One CLWPO update of the `cpu` protocol on each task, before (grouped, unfused) and after (both changes), the two
-   alternating on the same model and replay buffer.
+   alternating on the same model and replay buffer; with ``--bf16`` under bf16 autocast, before (grouped) and after
+   (the loop from ``PER_AGENT_CONV_MIN_BATCH_BF16`` frames), fused Adam in both.
 4. MASAC's encoder pass over its (B, 2) windows: both rows in one pass with a graph (before) against row 0 with a
    graph and row 1 (the next observation, whose features are detached) without one (after), forward and backward.
 5. One MASAC update of the `cpu` protocol on pistonball_5 with the checked-out code (run it at two commits to
@@ -20,7 +21,7 @@ Two kernel choices of the fp32 update on CPU, each against what it replaced, the
    (``ObservationDecoder``: MAMBA, CLWPO-rec_obs), forward and backward.
 
     python benchmarks/update_kernels.py | tee benchmarks/results/update_kernels.txt
-    python benchmarks/update_kernels.py --sections convs --bf16   # on a CPU with AVX512-BF16 or AMX
+    python benchmarks/update_kernels.py --sections convs clwpo_update --bf16 | tee benchmarks/results/update_kernels_bf16.txt
 
 Run it alone on the machine.
 """
@@ -44,7 +45,12 @@ from sb3_clwpo.common.encoders import AgentImageCNN
 from sb3_clwpo.common.precision import autocast, bf16_supported
 
 GROUPED = 10**9  # a PER_AGENT_CONV_MIN_BATCH that no batch reaches: always the grouped call
-DEFAULT_MIN_BATCH = encoders.PER_AGENT_CONV_MIN_BATCH  # the package's threshold, restored after each section
+# The package's thresholds (fp32, bf16 autocast), restored after each section.
+DEFAULTS = (encoders.PER_AGENT_CONV_MIN_BATCH, encoders.PER_AGENT_CONV_MIN_BATCH_BF16)
+
+
+def set_thresholds(fp32: int, bf16: int) -> None:
+    encoders.PER_AGENT_CONV_MIN_BATCH, encoders.PER_AGENT_CONV_MIN_BATCH_BF16 = fp32, bf16
 
 
 def median_ms(function: Callable[[], object], repeats: int) -> float:
@@ -63,7 +69,7 @@ def time_encoder(n_agents: int, batch: int, threshold: int, backward: bool, repe
     if bf16:
         encoder.to(memory_format=th.channels_last)  # type: ignore[call-overload]  # as CLWPOPolicy does under bf16
     obs = th.randint(0, 256, (batch, n_agents, 2, 64, 64), dtype=th.uint8)
-    encoders.PER_AGENT_CONV_MIN_BATCH = threshold
+    set_thresholds(threshold, threshold)
 
     def step() -> None:
         with autocast(th.device("cpu"), bf16):
@@ -118,11 +124,8 @@ def convs_section(batches: list[int], bf16: bool) -> None:
     if bf16 and not bf16_supported(th.device("cpu")):
         print("bf16: this CPU has no native bf16, nothing to time")
         return
-    choose = encoders._per_agent_convs
     if bf16:
         print("under bf16 autocast, channels_last weights:")
-        # The package keeps the grouped call under autocast; lift that here so that both paths are timed.
-        encoders._per_agent_convs = lambda batch, device: batch >= encoders.PER_AGENT_CONV_MIN_BATCH
     print(f"{'agents':>6} {'frames':>6} {'pass':<13} {'grouped ms':>11} {'per-agent ms':>13} {'ratio':>6}")
     try:
         for n_agents in (2, 5):
@@ -134,7 +137,7 @@ def convs_section(batches: list[int], bf16: bool) -> None:
                     row = f"{n_agents:>6} {batch:>6} {label:<13} {grouped:>11.2f} {looped:>13.2f} {looped / grouped:>6.2f}"
                     print(row, flush=True)
     finally:
-        encoders._per_agent_convs, encoders.PER_AGENT_CONV_MIN_BATCH = choose, DEFAULT_MIN_BATCH
+        set_thresholds(*DEFAULTS)
 
 
 def adam_section() -> None:
@@ -143,27 +146,33 @@ def adam_section() -> None:
         print(f"  {name:<34} {time_adam(kwargs):>7.1f} ms", flush=True)
 
 
-def clwpo_update_section(tasks: list[str], n_updates: int) -> None:
-    default = DEFAULT_MIN_BATCH
-    print(f"One CLWPO update (`cpu` protocol settings), median of {n_updates} each, before and after alternating")
-    print(f"on the same model and replay buffer:\n{'task':<18} {'before s':>9} {'after s':>8} {'ratio':>6}")
+def clwpo_update_section(tasks: list[str], n_updates: int, bf16: bool) -> None:
+    if bf16 and not bf16_supported(th.device("cpu")):
+        print("bf16: this CPU has no native bf16, nothing to time")
+        return
+    precision = "bf16 autocast: grouped convolutions before" if bf16 else "fp32"
+    print(f"One CLWPO update (`cpu` protocol settings, {precision}), median of {n_updates} each, before and after")
+    print(f"alternating on the same model and replay buffer:\n{'task':<18} {'before s':>9} {'after s':>8} {'ratio':>6}")
     for task in tasks:
-        model = warm_model(task, learning_starts=800, mixed_precision=False)
+        model = warm_model(task, learning_starts=800, mixed_precision=bf16)
         optimizers = [*clwpo_optimizers(model), model.ent_coef_optimizer]
         seconds: dict[bool, list[float]] = {False: [], True: []}
         for _ in range(n_updates):
             for after, times in seconds.items():
-                encoders.PER_AGENT_CONV_MIN_BATCH = default if after else GROUPED
-                for optimizer in optimizers:
-                    for group in optimizer.param_groups:
-                        group["fused"], group["foreach"] = after, False
+                if bf16:  # fused Adam in both: only the convolutions' choice differs
+                    set_thresholds(DEFAULTS[0], DEFAULTS[1] if after else GROUPED)
+                else:
+                    set_thresholds(DEFAULTS[0] if after else GROUPED, DEFAULTS[1])
+                    for optimizer in optimizers:
+                        for group in optimizer.param_groups:
+                            group["fused"], group["foreach"] = after, False
                 start = time.perf_counter()
                 model.train(gradient_steps=1, batch_size=model.batch_size)
                 times.append(time.perf_counter() - start)
         before, after = (float(np.median(seconds[key])) for key in (False, True))
         print(f"{task:<18} {before:>9.3f} {after:>8.3f} {after / before:>6.2f}", flush=True)
         model.get_env().close()
-    encoders.PER_AGENT_CONV_MIN_BATCH = default
+    set_thresholds(*DEFAULTS)
 
 
 def masac_section() -> None:
@@ -206,14 +215,15 @@ def main() -> None:
     parser.add_argument("--batches", type=int, nargs="+", default=[4, 16, 32, 64, 256])
     parser.add_argument("--tasks", nargs="+", default=["cooperative_pong", "pistonball_5"])
     parser.add_argument("--n-updates", type=int, default=8)
-    parser.add_argument("--bf16", action="store_true", help="the convs section under bf16 autocast (native bf16 CPUs)")
+    parser.add_argument("--bf16", action="store_true", help="convs, clwpo_update under bf16 autocast (native bf16)")
     args = parser.parse_args()
     print(f"$ python {' '.join(sys.argv)}")
-    print(f"machine: {cpu_description()}, {th.get_num_threads()} torch threads, torch {th.__version__}, fp32")
+    precision = "bf16 sections" if args.bf16 else "fp32"
+    print(f"machine: {cpu_description()}, {th.get_num_threads()} torch threads, torch {th.__version__}, {precision}")
     sections = {
         "convs": lambda: convs_section(args.batches, args.bf16),
         "adam": adam_section,
-        "clwpo_update": lambda: clwpo_update_section(args.tasks, args.n_updates),
+        "clwpo_update": lambda: clwpo_update_section(args.tasks, args.n_updates, args.bf16),
         "masac_encoder": masac_section,
         "masac_update": lambda: masac_update_section(args.n_updates),
         "channels_last": channels_last_section,

@@ -97,6 +97,18 @@ def test_per_agent_conv_path_equals_the_grouped_path(
         th.testing.assert_close(fast, reference, atol=1e-5 * float(reference.abs().max()), rtol=1e-3)
 
 
+def test_per_agent_convs_start_at_a_larger_batch_under_bf16_autocast() -> None:
+    """The loop over agents pays from 64 frames per agent in fp32 but only from 256 under bf16 autocast, on CPU."""
+    cpu = th.device("cpu")
+    fp32, bf16 = encoders.PER_AGENT_CONV_MIN_BATCH, encoders.PER_AGENT_CONV_MIN_BATCH_BF16
+    assert fp32 < bf16
+    assert not encoders._per_agent_convs(fp32 - 1, cpu) and encoders._per_agent_convs(fp32, cpu)
+    with th.autocast("cpu", dtype=th.bfloat16):
+        assert not encoders._per_agent_convs(fp32, cpu) and not encoders._per_agent_convs(bf16 - 1, cpu)
+        assert encoders._per_agent_convs(bf16, cpu)
+    assert not encoders._per_agent_convs(10**6, th.device("meta"))
+
+
 def test_shared_encoder_features_do_not_depend_on_the_batch_layout() -> None:
     """Training batches of a shared-weight encoder run in channels_last: the same features as one frame at a time."""
     th.manual_seed(0)

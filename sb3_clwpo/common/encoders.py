@@ -26,13 +26,20 @@ def is_pixel_space(space: spaces.Space) -> bool:
 # Training batches of at least this many frames per agent run the agents' convolutions one agent at a time, in
 # channels_last, rather than as one grouped convolution: on CPU in fp32 the loop took 0.46x the grouped call's time
 # forward and backward for 5 agents x 256 frames, 0.73x for 2 agents, while acting batches (a few frames) are faster
-# grouped (benchmarks/results/update_kernels.txt). Under bf16 autocast the grouped channels_last call stays, as
-# measured for mixed precision (benchmarks/throughput.py). Shared weights take channels_last from the same size.
+# grouped (benchmarks/results/update_kernels.txt). Shared weights take channels_last from the same size.
 PER_AGENT_CONV_MIN_BATCH = 64
+# The same choice under bf16 autocast, where the grouped channels_last call holds out longer: on AVX512-BF16 (no
+# AMX) the loop from 256 frames per agent made a whole CLWPO update 0.87x as long on pistonball_5 and 0.97x on
+# pong, while at 64 frames it was no faster than the grouped call (benchmarks/results/update_kernels_bf16.txt).
+PER_AGENT_CONV_MIN_BATCH_BF16 = 256
 
 
 def _per_agent_convs(batch: int, device: th.device) -> bool:
-    return batch >= PER_AGENT_CONV_MIN_BATCH and device.type == "cpu" and not th.is_autocast_enabled(device.type)
+    if device.type != "cpu":
+        return False
+    if th.is_autocast_enabled(device.type):
+        return batch >= PER_AGENT_CONV_MIN_BATCH_BF16
+    return batch >= PER_AGENT_CONV_MIN_BATCH
 
 
 class AgentEncoder(nn.Module):
