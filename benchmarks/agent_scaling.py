@@ -16,7 +16,7 @@ import sys
 import time
 
 import torch as th
-from throughput import cpu_description  # benchmarks/ is the script's folder, so it is on sys.path
+from throughput import cpu_description, cpu_ticks, steal_report  # benchmarks/ is the script's folder, so it is on sys.path
 
 from sb3_clwpo import CLWPO, MASAC, make_vec_env
 
@@ -43,6 +43,7 @@ def main() -> None:
     parser.add_argument("--learning-starts", type=int, default=200, help="team steps of random play")
     parser.add_argument("--measure", type=int, default=160, help="team steps timed")
     args = parser.parse_args()
+    start_ticks = cpu_ticks()
     print(f"$ python {' '.join(sys.argv)}")
     print(f"machine: {cpu_description()}, {th.get_num_threads()} torch threads, torch {th.__version__}")
     print("one copy, 64px gray, frame_stack 2, each algorithm's defaults (precision: its 'auto')\n")
@@ -50,6 +51,7 @@ def main() -> None:
     for algo in args.algos:
         five, twenty = (env_steps_per_second(algo, task, args.learning_starts, args.measure) for task in TASKS)
         print(f"{algo:<6} {five:>21.2f} {twenty:>22.2f} {twenty / five:>7.2f}", flush=True)
+    print(steal_report(start_ticks))
 
 
 if __name__ == "__main__":

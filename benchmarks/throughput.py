@@ -156,6 +156,26 @@ def cpu_description() -> str:
     return f"{model}, amx_bf16={'amx_bf16' in flags}, avx512_bf16={'avx512_bf16' in flags}"
 
 
+def cpu_ticks() -> tuple[int, int]:
+    """(steal, total) CPU ticks since boot from ``/proc/stat``; (0, 0) where it cannot be read."""
+    try:
+        with open("/proc/stat") as file:
+            fields = [int(value) for value in file.readline().split()[1:]]
+    except (OSError, ValueError):
+        return 0, 0
+    # user nice system idle iowait irq softirq steal guest guest_nice; guest time is already counted in user.
+    return (fields[7] if len(fields) > 7 else 0), sum(fields[:8])
+
+
+def steal_report(start: tuple[int, int]) -> str:
+    """The share of CPU time the hypervisor took from this VM since ``start`` (``cpu_ticks()``)."""
+    steal, total = (now - then for now, then in zip(cpu_ticks(), start, strict=True))
+    if total <= 0:
+        return "CPU steal: not measured (no /proc/stat)"
+    # A shared host inflates every wall-clock figure; ratios of settings timed alternately in one run hold better.
+    return f"CPU steal (time the hypervisor gave to other VMs) during this run: {steal / total:.0%}"
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--algos", nargs="+", default=list(ALGOS), choices=list(ALGOS))
@@ -168,6 +188,7 @@ def main() -> None:
     parser.add_argument("--n-updates", type=int, default=20, help="updates timed per precision setting")
     parser.add_argument("--profile-dir", default=None, help="write a profile of one update of each off-policy algorithm here")
     args = parser.parse_args()
+    start_ticks = cpu_ticks()
 
     header = [
         f"$ python {' '.join(sys.argv)}",
@@ -201,6 +222,7 @@ def main() -> None:
             if name != "ppo"
         ]
         print("\n" + "\n".join(ratios))
+    print(steal_report(start_ticks))
 
 
 if __name__ == "__main__":

@@ -34,7 +34,7 @@ from collections.abc import Callable
 import numpy as np
 import torch as th
 from gymnasium import spaces
-from throughput import cpu_description  # benchmarks/ is the script's folder, so it is on sys.path
+from throughput import cpu_description, cpu_ticks, steal_report  # benchmarks/ is the script's folder, so it is on sys.path
 from torch import nn
 from update_phases import warm_model
 
@@ -217,6 +217,7 @@ def main() -> None:
     parser.add_argument("--n-updates", type=int, default=8)
     parser.add_argument("--bf16", action="store_true", help="convs, clwpo_update under bf16 autocast (native bf16)")
     args = parser.parse_args()
+    start_ticks = cpu_ticks()
     print(f"$ python {' '.join(sys.argv)}")
     precision = "bf16 sections" if args.bf16 else "fp32"
     print(f"machine: {cpu_description()}, {th.get_num_threads()} torch threads, torch {th.__version__}, {precision}")
@@ -231,6 +232,7 @@ def main() -> None:
     for name in args.sections:
         print()
         sections[name]()
+    print(f"\n{steal_report(start_ticks)}")
 
 
 if __name__ == "__main__":

@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 import torch as th
-from throughput import cpu_description  # benchmarks/ is the script's folder, so it is on sys.path
+from throughput import cpu_description, cpu_ticks, steal_report  # benchmarks/ is the script's folder, so it is on sys.path
 
 import sb3_clwpo.clwpo.clwpo as clwpo_module
 from sb3_clwpo import CLWPO, make_vec_env
@@ -61,6 +61,7 @@ def main() -> None:
     parser.add_argument("--learning-starts", type=int, default=1_000, help="agent-steps of random play before timing")
     parser.add_argument("--mixed-precision", action="store_true", help="bf16 autocast (default: fp32)")
     args = parser.parse_args()
+    start_ticks = cpu_ticks()
 
     model = warm_model(args.task, args.learning_starts, args.mixed_precision)
 
@@ -86,6 +87,7 @@ def main() -> None:
     print(f"{'phase':<40} {'ms/update':>10} {'share':>7}")
     for label, seconds in sorted(totals.items(), key=lambda item: -item[1]):
         print(f"{label:<40} {seconds / args.n_updates * 1000:>10.1f} {seconds / total:>7.1%}")
+    print(steal_report(start_ticks))
 
 
 if __name__ == "__main__":
