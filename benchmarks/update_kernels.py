@@ -15,18 +15,20 @@ Two kernel choices of the fp32 update on CPU, each against what it replaced, the
 4. MASAC's encoder pass over its (B, 2) windows: both rows in one pass with a graph (before) against row 0 with a
    graph and row 1 (the next observation, whose features are detached) without one (after), forward and backward.
 5. One MASAC update of the `cpu` protocol on pistonball_5 with the checked-out code (run it at two commits to
-   compare them).
+   compare them); with ``--bf16`` under bf16 autocast, grouped convolutions against the package's choice, alternating.
 6. ``channels_last`` inputs against the default layout for the convolutions that all agents share: a shared-weight
    encoder's (``share_agent_params``, agents folded into the batch) and the pixel decoder's transposed ones
    (``ObservationDecoder``: MAMBA, CLWPO-rec_obs), forward and backward.
 
     python benchmarks/update_kernels.py | tee benchmarks/results/update_kernels.txt
-    python benchmarks/update_kernels.py --sections convs clwpo_update --bf16 | tee benchmarks/results/update_kernels_bf16.txt
+    python benchmarks/update_kernels.py --sections convs clwpo_update masac_update --bf16 \\
+        | tee benchmarks/results/update_kernels_bf16.txt
 
 Run it alone on the machine.
 """
 
 import argparse
+import functools
 import sys
 import time
 from collections.abc import Callable
@@ -146,6 +148,31 @@ def adam_section() -> None:
         print(f"  {name:<34} {time_adam(kwargs):>7.1f} ms", flush=True)
 
 
+def alternate_updates(model: CLWPO | MASAC, before: Callable[[], None], after: Callable[[], None], n_updates: int) -> str:
+    """Median seconds of ``model``'s update with the settings ``before`` and ``after`` make, alternating: a table row."""
+    seconds: dict[bool, list[float]] = {False: [], True: []}
+    for _ in range(n_updates):
+        for is_after, times in seconds.items():
+            (after if is_after else before)()
+            start = time.perf_counter()
+            model.train(gradient_steps=1, batch_size=model.batch_size)
+            times.append(time.perf_counter() - start)
+    set_thresholds(*DEFAULTS)
+    old, new = (float(np.median(seconds[key])) for key in (False, True))
+    return f"{old:>9.3f} {new:>8.3f} {new / old:>6.2f}"
+
+
+def clwpo_setting(optimizers: list[th.optim.Optimizer], bf16: bool, after: bool) -> None:
+    """The kernels before or after: under bf16 the convolutions' choice only (fused Adam in both), in fp32 both."""
+    if bf16:
+        set_thresholds(DEFAULTS[0], DEFAULTS[1] if after else GROUPED)
+        return
+    set_thresholds(DEFAULTS[0] if after else GROUPED, DEFAULTS[1])
+    for optimizer in optimizers:
+        for group in optimizer.param_groups:
+            group["fused"], group["foreach"] = after, False
+
+
 def clwpo_update_section(tasks: list[str], n_updates: int, bf16: bool) -> None:
     if bf16 and not bf16_supported(th.device("cpu")):
         print("bf16: this CPU has no native bf16, nothing to time")
@@ -156,23 +183,11 @@ def clwpo_update_section(tasks: list[str], n_updates: int, bf16: bool) -> None:
     for task in tasks:
         model = warm_model(task, learning_starts=800, mixed_precision=bf16)
         optimizers = [*clwpo_optimizers(model), model.ent_coef_optimizer]
-        seconds: dict[bool, list[float]] = {False: [], True: []}
-        for _ in range(n_updates):
-            for after, times in seconds.items():
-                if bf16:  # fused Adam in both: only the convolutions' choice differs
-                    set_thresholds(DEFAULTS[0], DEFAULTS[1] if after else GROUPED)
-                else:
-                    set_thresholds(DEFAULTS[0] if after else GROUPED, DEFAULTS[1])
-                    for optimizer in optimizers:
-                        for group in optimizer.param_groups:
-                            group["fused"], group["foreach"] = after, False
-                start = time.perf_counter()
-                model.train(gradient_steps=1, batch_size=model.batch_size)
-                times.append(time.perf_counter() - start)
-        before, after = (float(np.median(seconds[key])) for key in (False, True))
-        print(f"{task:<18} {before:>9.3f} {after:>8.3f} {after / before:>6.2f}", flush=True)
+
+        before, after = (functools.partial(clwpo_setting, optimizers, bf16, is_after) for is_after in (False, True))
+        row = alternate_updates(model, before, after, n_updates)
+        print(f"{task:<18} {row}", flush=True)
         model.get_env().close()
-    set_thresholds(*DEFAULTS)
 
 
 def masac_section() -> None:
@@ -181,10 +196,21 @@ def masac_section() -> None:
         print(f"  {name:<24} {ms:>7.1f} ms", flush=True)
 
 
-def masac_update_section(n_updates: int) -> None:
-    model = warm_model("pistonball_5", learning_starts=800, mixed_precision=False, algo_class=MASAC)
-    seconds = median_ms(lambda: model.train(gradient_steps=1, batch_size=model.batch_size), n_updates) / 1000
-    print(f"One MASAC update (`cpu` protocol settings, pistonball_5), median of {n_updates}: {seconds:.3f} s")
+def masac_update_section(n_updates: int, bf16: bool) -> None:
+    model = warm_model("pistonball_5", learning_starts=800, mixed_precision=bf16, algo_class=MASAC)
+    if bf16:
+        print(f"One MASAC update (`cpu` protocol settings, pistonball_5, bf16 autocast), median of {n_updates} each,")
+        print(
+            f"grouped convolutions (before) and the package's choice (after), alternating:\n{'':<18} {'before s':>9} "
+            f"{'after s':>8} {'ratio':>6}"
+        )
+        row = alternate_updates(
+            model, lambda: set_thresholds(DEFAULTS[0], GROUPED), lambda: set_thresholds(*DEFAULTS), n_updates
+        )
+        print(f"{'pistonball_5':<18} {row}", flush=True)
+    else:
+        seconds = median_ms(lambda: model.train(gradient_steps=1, batch_size=model.batch_size), n_updates) / 1000
+        print(f"One MASAC update (`cpu` protocol settings, pistonball_5), median of {n_updates}: {seconds:.3f} s")
     model.get_env().close()
 
 
@@ -212,10 +238,10 @@ SECTIONS = ("convs", "adam", "clwpo_update", "masac_encoder", "masac_update", "c
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--sections", nargs="+", default=list(SECTIONS), choices=SECTIONS)
-    parser.add_argument("--batches", type=int, nargs="+", default=[4, 16, 32, 64, 256])
+    parser.add_argument("--batches", type=int, nargs="+", default=[4, 16, 32, 64, 128, 256])
     parser.add_argument("--tasks", nargs="+", default=["cooperative_pong", "pistonball_5"])
     parser.add_argument("--n-updates", type=int, default=8)
-    parser.add_argument("--bf16", action="store_true", help="convs, clwpo_update under bf16 autocast (native bf16)")
+    parser.add_argument("--bf16", action="store_true", help="convs and the updates under bf16 autocast (native bf16)")
     args = parser.parse_args()
     start_ticks = cpu_ticks()
     print(f"$ python {' '.join(sys.argv)}")
@@ -226,7 +252,7 @@ def main() -> None:
         "adam": adam_section,
         "clwpo_update": lambda: clwpo_update_section(args.tasks, args.n_updates, args.bf16),
         "masac_encoder": masac_section,
-        "masac_update": lambda: masac_update_section(args.n_updates),
+        "masac_update": lambda: masac_update_section(args.n_updates, args.bf16),
         "channels_last": channels_last_section,
     }
     for name in args.sections:

@@ -29,8 +29,9 @@ def is_pixel_space(space: spaces.Space) -> bool:
 # grouped (benchmarks/results/update_kernels.txt). Shared weights take channels_last from the same size.
 PER_AGENT_CONV_MIN_BATCH = 64
 # The same choice under bf16 autocast, where the grouped channels_last call holds out longer: on AVX512-BF16 (no
-# AMX) the loop from 256 frames per agent made a whole CLWPO update 0.87x as long on pistonball_5 and 0.97x on
-# pong, while at 64 frames it was no faster than the grouped call (benchmarks/results/update_kernels_bf16.txt).
+# AMX) the loop from 256 frames per agent made a whole CLWPO update 0.74-0.87x as long on pistonball_5 and 0.80-0.97x
+# on pong (two runs), while at 64 and 128 frames (MASAC's batches) it was no faster than the grouped call
+# (benchmarks/results/update_kernels_bf16.txt).
 PER_AGENT_CONV_MIN_BATCH_BF16 = 256
 
 
