@@ -48,7 +48,11 @@ def _orthogonal_init(module: nn.Module, gain: float) -> None:
                 module.weight[idx].copy_(weight.T)
             module.bias.zero_()
         elif isinstance(module, nn.Conv2d | nn.Linear):
-            nn.init.orthogonal_(module.weight, gain=gain)
+            # Drawn into a contiguous tensor and copied: ``orthogonal_`` views its argument as a matrix, which a
+            # channels_last weight (the encoders under mixed precision) cannot be.
+            weight = th.empty(module.weight.shape)
+            nn.init.orthogonal_(weight, gain=gain)
+            module.weight.copy_(weight)
             if module.bias is not None:
                 module.bias.zero_()
 
