@@ -162,8 +162,11 @@ def alternate_updates(model: CLWPO | MASAC, before: Callable[[], None], after: C
     return f"{old:>9.3f} {new:>8.3f} {new / old:>6.2f}"
 
 
-def clwpo_setting(optimizers: list[th.optim.Optimizer], bf16: bool, after: bool) -> None:
-    """The kernels before or after: under bf16 the convolutions' choice only (fused Adam in both), in fp32 both."""
+def kernel_setting(optimizers: list[th.optim.Optimizer], bf16: bool, after: bool) -> None:
+    """
+    The kernels before or after: under bf16 the convolutions' choice only (fused Adam in both, ``optimizers``
+    unused), in fp32 the convolutions' choice and fused Adam for ``optimizers``.
+    """
     if bf16:
         set_thresholds(DEFAULTS[0], DEFAULTS[1] if after else GROUPED)
         return
@@ -184,7 +187,7 @@ def clwpo_update_section(tasks: list[str], n_updates: int, bf16: bool) -> None:
         model = warm_model(task, learning_starts=800, mixed_precision=bf16)
         optimizers = [*clwpo_optimizers(model), model.ent_coef_optimizer]
 
-        before, after = (functools.partial(clwpo_setting, optimizers, bf16, is_after) for is_after in (False, True))
+        before, after = (functools.partial(kernel_setting, optimizers, bf16, is_after) for is_after in (False, True))
         row = alternate_updates(model, before, after, n_updates)
         print(f"{task:<18} {row}", flush=True)
         model.get_env().close()
@@ -204,9 +207,8 @@ def masac_update_section(n_updates: int, bf16: bool) -> None:
             f"grouped convolutions (before) and the package's choice (after), alternating:\n{'':<18} {'before s':>9} "
             f"{'after s':>8} {'ratio':>6}"
         )
-        row = alternate_updates(
-            model, lambda: set_thresholds(DEFAULTS[0], GROUPED), lambda: set_thresholds(*DEFAULTS), n_updates
-        )
+        before, after = (functools.partial(kernel_setting, [], True, is_after) for is_after in (False, True))
+        row = alternate_updates(model, before, after, n_updates)
         print(f"{'pistonball_5':<18} {row}", flush=True)
     else:
         seconds = median_ms(lambda: model.train(gradient_steps=1, batch_size=model.batch_size), n_updates) / 1000

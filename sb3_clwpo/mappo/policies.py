@@ -50,7 +50,7 @@ def _orthogonal_init(module: nn.Module, gain: float) -> None:
         elif isinstance(module, nn.Conv2d | nn.Linear):
             # Drawn into a contiguous tensor and copied: ``orthogonal_`` views its argument as a matrix, which a
             # channels_last weight (the encoders under mixed precision) cannot be.
-            weight = th.empty(module.weight.shape)
+            weight = th.empty_like(module.weight, memory_format=th.contiguous_format)
             nn.init.orthogonal_(weight, gain=gain)
             module.weight.copy_(weight)
             if module.bias is not None:
