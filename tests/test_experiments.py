@@ -1,6 +1,7 @@
 """Experiments CLI: hyperparameters, run folders, resumable sweeps, Table 1 numbers by hand, plots, entry point."""
 
 import csv
+import gzip
 import shutil
 import subprocess
 import sys
@@ -201,8 +202,10 @@ class Cut(Exception):
     """Stands for the machine going away in the middle of a run."""
 
 
-@pytest.mark.parametrize("algo", ["clwpo", "ppo"])
-def test_cut_off_run_resumes_from_its_checkpoint(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, algo: str) -> None:
+@pytest.mark.parametrize(("algo", "moved"), [("clwpo", False), ("ppo", False), ("clwpo", True)])
+def test_cut_off_run_resumes_from_its_checkpoint(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, algo: str, moved: bool
+) -> None:
     save = checkpoint.RunCheckpoint.save
 
     def save_until_cut(self: checkpoint.RunCheckpoint) -> None:
@@ -230,13 +233,29 @@ def test_cut_off_run_resumes_from_its_checkpoint(tmp_path: Path, monkeypatch: py
     assert train_module._resumable(path, config, overwrite=False) is not None
     assert train_module._resumable(path, {**config, "episodes": 6}, overwrite=False) is None
     assert train_module._resumable(path, config, overwrite=True) is None
+    folder = path / "checkpoint.previous"
     if algo == "clwpo":
+        assert (folder / checkpoint.REPLAY_BUFFER).read_bytes()[:2] == b"\x1f\x8b"  # gzip's magic number
         # The replay buffer comes back, and the new envs' first observations start episodes in it.
         env = make_vec_env("pistonball_5", seed=0, n_envs=1, frame_stack=2, image_size=36, max_cycles=15)
         model = checkpoint.restore_model(CLWPO, path, env, seed=checkpoint.resumed_seed(1, 1))
         assert model._last_obs is None and model.num_timesteps == state.timesteps
         assert model.replay_buffer.size() > 0 and model.replay_buffer.needs_first_row.all()
+        # A checkpoint from before the buffer was gzipped resumes the same.
+        buffer = model.replay_buffer.observations.copy()
+        (folder / checkpoint.REPLAY_BUFFER_UNCOMPRESSED).write_bytes(
+            gzip.decompress((folder / checkpoint.REPLAY_BUFFER).read_bytes())
+        )
+        (folder / checkpoint.REPLAY_BUFFER).unlink()
+        model = checkpoint.restore_model(CLWPO, path, env, seed=checkpoint.resumed_seed(1, 1))
+        np.testing.assert_array_equal(model.replay_buffer.observations, buffer)
         env.close()
+    before = pd.read_csv(path / "tb" / "progress.csv")
+    before = before[before["time/total_timesteps"] <= state.timesteps].reset_index(drop=True)
+    assert len(before) > 0
+    if moved:
+        # The run folder reaches another machine without its git-ignored tb/: the checkpoint carries the progress rows.
+        shutil.rmtree(path / "tb")
 
     saved_at: list[int] = []
 
@@ -261,6 +280,7 @@ def test_cut_off_run_resumes_from_its_checkpoint(tmp_path: Path, monkeypatch: py
     assert [p.name for p in (path / "tb").glob("progress*.csv")] == ["progress.csv"]
     progress = pd.read_csv(path / "tb" / "progress.csv")
     assert progress["time/total_timesteps"].dropna().is_monotonic_increasing
+    pd.testing.assert_frame_equal(progress.iloc[: len(before)][list(before.columns)], before, check_dtype=False)
     evaluations = np.load(path / "evaluations.npz")
     assert np.all(np.diff(evaluations["timesteps"]) > 0) and evaluations["timesteps"][-1] == episodes["env_steps"].iloc[-1]
 

@@ -66,3 +66,25 @@ def test_mappo_orthogonal_init_of_channels_last_encoders(bf16_cpu: None) -> None
     assert rows.shape[0] <= rows.shape[1]
     th.testing.assert_close(rows @ rows.T, 2.0 * th.eye(rows.shape[0]), atol=1e-4, rtol=0)
     assert math.isclose(float(conv.bias.detach().abs().max()), 0.0)
+
+
+@pytest.mark.parametrize(
+    ("avx512_bf16", "amx", "emulated", "auto"),
+    [(False, False, True, False), (True, False, True, True), (False, True, True, True), (False, False, False, False)],
+)
+def test_auto_precision_needs_native_bf16(
+    monkeypatch: pytest.MonkeyPatch, avx512_bf16: bool, amx: bool, emulated: bool, auto: bool
+) -> None:
+    """oneDNN runs bf16 on any AVX512 CPU, emulated where it lacks AVX512-BF16 and AMX (2.6x slower there): "auto"
+    turns it on only where it is native; ``True`` runs it wherever it runs at all."""
+    monkeypatch.setattr(th.cpu, "_is_avx512_bf16_supported", lambda: avx512_bf16)
+    monkeypatch.setattr(th.cpu, "_is_amx_tile_supported", lambda: amx)
+    monkeypatch.setattr(th.backends.mkldnn, "is_available", lambda: emulated)
+    cpu = th.device("cpu")
+    assert precision.resolve_mixed_precision("auto", cpu) is auto
+    assert precision.resolve_mixed_precision(False, cpu) is False
+    if emulated:
+        assert precision.resolve_mixed_precision(True, cpu) is True
+    else:
+        with pytest.raises(ValueError, match="mixed_precision=True but bf16 autocast does not run"):
+            precision.resolve_mixed_precision(True, cpu)

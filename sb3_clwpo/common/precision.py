@@ -5,8 +5,16 @@ import contextlib
 import torch as th
 
 
-def bf16_supported(device: th.device) -> bool:
-    """Whether bf16 autocast is worth using on ``device`` (CPU with native bf16 support, or CUDA with bf16)."""
+def _cpu_bf16_native() -> bool:
+    """Whether the CPU has bf16 arithmetic in hardware (AVX512-BF16 or AMX), as PyTorch detects it."""
+    # oneDNN also runs bf16 on AVX512 CPUs without either, by converting to fp32 and back: there one CLWPO update
+    # takes 2.6x its fp32 time (Ice Lake Xeon, benchmarks/results/throughput_icelake.txt), so "auto" must not pick it.
+    checks = [getattr(th.cpu, name, None) for name in ("_is_avx512_bf16_supported", "_is_amx_tile_supported")]
+    return any(check is not None and bool(check()) for check in checks)
+
+
+def bf16_runs(device: th.device) -> bool:
+    """Whether bf16 autocast runs on ``device`` at all (on CPU, natively or emulated by oneDNN)."""
     if device.type == "cuda":
         return th.cuda.is_bf16_supported()
     if device.type == "cpu":
@@ -14,13 +22,23 @@ def bf16_supported(device: th.device) -> bool:
     return False
 
 
+def bf16_supported(device: th.device) -> bool:
+    """Whether bf16 autocast is worth using on ``device``: a CPU with native bf16 (AVX512-BF16 or AMX), or CUDA."""
+    if device.type == "cpu":
+        return bf16_runs(device) and _cpu_bf16_native()
+    return bf16_runs(device)
+
+
 def resolve_mixed_precision(mixed_precision: bool | str, device: th.device) -> bool:
-    """``"auto"``: on where supported; ``True``: on (error if unsupported); ``False``: off."""
+    """
+    ``"auto"``: on where bf16 is native (``bf16_supported``); ``True``: on wherever it runs, emulated included (error
+    where it cannot); ``False``: off.
+    """
     if mixed_precision == "auto":
         return bf16_supported(device)
     if mixed_precision is True:
-        if not bf16_supported(device):
-            raise ValueError(f"mixed_precision=True but bf16 is not supported on {device}; use 'auto' or False.")
+        if not bf16_runs(device):
+            raise ValueError(f"mixed_precision=True but bf16 autocast does not run on {device}; use 'auto' or False.")
         return True
     if mixed_precision is False:
         return False

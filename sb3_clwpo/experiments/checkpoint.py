@@ -4,10 +4,14 @@ Checkpoints of a run in progress, so that ``train`` resumes a run that was cut o
 A run of 1K cooperative-pong episodes can outlast the machine it started on (a CPU session, a preempted cluster
 node). ``RunCheckpoint`` writes ``<run>/checkpoint/`` at the first team-episode end after every
 ``every_seconds`` of training: the model (SB3's ``save``), its replay buffer (SB3's ``save_replay_buffer``, for
-off-policy algorithms) and ``state.yml`` with the episode count, timesteps, elapsed wall-clock and the
-evaluations so far. Each checkpoint is written beside the last one and swapped in by renames, the previous one
-deleted last, and ``state.yml`` is written last: a checkpoint without it is not one. ``train`` reads it back
-with ``load_checkpoint``.
+off-policy algorithms, through gzip), a copy of the logger's ``progress.csv`` (and of its parts from earlier
+resumes) and ``state.yml`` with the episode count, timesteps, elapsed wall-clock and the evaluations so far. Each
+checkpoint is written beside the last one and swapped in by renames, the previous one deleted last, and
+``state.yml`` is written last: a checkpoint without it is not one. ``train`` reads it back with ``load_checkpoint``.
+
+A checkpoint is self-contained, so a run resumes on another machine from a copy of its run folder: the replay buffer
+is gzipped because pixel buffers are mostly empty or repeated frames (cooperative pong's 50K-step buffer: 821 MB as a
+pickle, about 1.5 MB gzipped while a fifth full), and the progress files travel inside it because ``tb/`` may not.
 
 What a resumed run does differently from an uninterrupted one (so the two are not identical for a seed): the
 env copies start new episodes (the episodes in progress at the checkpoint are dropped, and so are the
@@ -17,6 +21,8 @@ run finishes.
 """
 
 import csv
+import gzip
+import io
 import os
 import shutil
 import time
@@ -30,6 +36,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 
 from sb3_clwpo.common.evaluation import TeamEvalCallback
+from sb3_clwpo.experiments import runs
 
 CHECKPOINT = "checkpoint"
 PARTIAL = "checkpoint.partial"
@@ -38,7 +45,12 @@ PREVIOUS = "checkpoint.previous"
 FOLDERS = (CHECKPOINT, PARTIAL, PREVIOUS)
 STATE = "state.yml"
 MODEL = "model.zip"
-REPLAY_BUFFER = "replay_buffer.pkl"
+REPLAY_BUFFER = "replay_buffer.pkl.gz"
+# Checkpoints written before 0.2.0a0 pickled the buffer uncompressed; they still resume.
+REPLAY_BUFFER_UNCOMPRESSED = "replay_buffer.pkl"
+PROGRESS = "progress"  # the checkpoint's copy of tb/progress.csv and tb/progress.part*.csv
+# gzip level 6: on pong frames a third the size of level 1 in about the same time (4.8 against 4.5 s for 821 MB).
+COMPRESS_LEVEL = 6
 # Seeds of a resumed run's envs and generators: far from any seed a protocol uses.
 RESUME_SEED_OFFSET = 100_003
 
@@ -99,7 +111,12 @@ class RunCheckpoint(BaseCallback):
         partial.mkdir(parents=True)
         self.model.save(partial / MODEL)
         if isinstance(self.model, OffPolicyAlgorithm):
-            self.model.save_replay_buffer(partial / REPLAY_BUFFER)
+            # Through memory: SB3 takes only plain file and BytesIO handles, not a GzipFile.
+            pickled = io.BytesIO()
+            self.model.save_replay_buffer(pickled)
+            with gzip.open(partial / REPLAY_BUFFER, "wb", compresslevel=COMPRESS_LEVEL) as file:
+                file.write(pickled.getbuffer())
+        copy_progress(self.run_dir / runs.TENSORBOARD, partial / PROGRESS)
         evaluations: dict[str, list[Any]] = {
             "timesteps": [int(x) for x in self.eval_callback.evaluations_timesteps],
             "results": [[float(r) for r in row] for row in self.eval_callback.evaluations_results],
@@ -153,7 +170,11 @@ def restore_model(model_class: type[BaseAlgorithm], run_dir: Path, env: Any, see
         raise FileNotFoundError(f"{run_dir} has no complete checkpoint to resume from.")
     model = model_class.load(folder / MODEL, env=env)
     if isinstance(model, OffPolicyAlgorithm):
-        model.load_replay_buffer(folder / REPLAY_BUFFER)
+        if (folder / REPLAY_BUFFER).exists():
+            with gzip.open(folder / REPLAY_BUFFER, "rb") as file:
+                model.load_replay_buffer(io.BytesIO(file.read()))
+        else:
+            model.load_replay_buffer(folder / REPLAY_BUFFER_UNCOMPRESSED)
         # The envs restart their episodes: the first observation after the reset is an episode's first row.
         needs_first_row = getattr(model.replay_buffer, "needs_first_row", None)
         if needs_first_row is not None:
@@ -179,6 +200,26 @@ def restore_evaluations(eval_callback: TeamEvalCallback, state: CheckpointState)
     eval_callback.evaluations_length = [list(row) for row in state.evaluations["ep_lengths"]]
     if eval_callback.evaluations_results:
         eval_callback.best_mean_reward = float(max(np.mean(row) for row in eval_callback.evaluations_results))
+
+
+def copy_progress(source: Path, target: Path) -> None:
+    """Copy the progress files (``progress.csv``, ``progress.part*.csv``) of folder ``source`` that ``target`` lacks."""
+    files = sorted(Path(source).glob("progress*.csv"))
+    if files:
+        Path(target).mkdir(parents=True, exist_ok=True)
+    for file in files:
+        if not (Path(target) / file.name).exists():
+            shutil.copy2(file, Path(target) / file.name)
+
+
+def restore_progress(run_dir: Path) -> None:
+    """
+    Give the run's ``tb/`` the checkpoint's progress files it lacks: a run folder copied to another machine without
+    its ``tb/`` keeps the rows logged before the checkpoint.
+    """
+    folder = checkpoint_folder(run_dir)
+    if folder is not None and (folder / PROGRESS).is_dir():
+        copy_progress(folder / PROGRESS, Path(run_dir) / runs.TENSORBOARD)
 
 
 def progress_part(tb_dir: Path, index: int) -> Path:

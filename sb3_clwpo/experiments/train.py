@@ -204,6 +204,7 @@ def train(
         resumes = state.resumes + 1
         print(f"{path}: resuming from its checkpoint at episode {state.episodes} ({state.timesteps} steps).", file=sys.stderr)
         checkpoint.truncate_episode_log(path / runs.EPISODES, state.episodes)
+        checkpoint.restore_progress(path)
         checkpoint.set_aside_progress(path / runs.TENSORBOARD, state.resumes, state.timesteps)
     run_seed = checkpoint.resumed_seed(seed, resumes)
 
