@@ -30,6 +30,7 @@ CONFIGS: dict[type[BaseAlgorithm], tuple[dict[str, Any], int]] = {
 def bf16_cpu(monkeypatch: pytest.MonkeyPatch) -> None:
     """A CPU that reports native bf16, whatever this one has."""
     monkeypatch.setattr(precision, "bf16_supported", lambda device: True)
+    monkeypatch.setattr(precision, "bf16_runs", lambda device: True)  # what mixed_precision=True checks
 
 
 @pytest.mark.parametrize("model_class", list(CONFIGS), ids=lambda cls: cls.__name__)
