@@ -46,7 +46,7 @@ FOLDERS = (CHECKPOINT, PARTIAL, PREVIOUS)
 STATE = "state.yml"
 MODEL = "model.zip"
 REPLAY_BUFFER = "replay_buffer.pkl.gz"
-# Checkpoints written before 0.2.0a0 pickled the buffer uncompressed; they still resume.
+# Earlier checkpoints (before 3c2626b) pickled the buffer uncompressed; they still resume.
 REPLAY_BUFFER_UNCOMPRESSED = "replay_buffer.pkl"
 PROGRESS = "progress"  # the checkpoint's copy of tb/progress.csv and tb/progress.part*.csv
 # gzip level 6: on pong frames a third the size of level 1 in about the same time (4.8 against 4.5 s for 821 MB).
