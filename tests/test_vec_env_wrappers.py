@@ -56,7 +56,8 @@ def test_vec_monitor_records_every_agent_and_the_team_record_survives() -> None:
     # VecMonitor: one record per agent (its own return); the team record is the mean over agents.
     per_agent = [info["episode"]["r"] for info in infos]
     assert len(per_agent) == 5
-    assert infos[0]["team_episode"]["r"] == pytest.approx(np.mean(per_agent), rel=1e-5)
+    # VecMonitor rounds each agent's return to 6 decimals after float32 sums: compare at that resolution.
+    assert infos[0]["team_episode"]["r"] == pytest.approx(np.mean(per_agent), rel=1e-5, abs=5e-6)
     assert infos[0]["team_episode"]["l"] == 15
 
 
