@@ -15,7 +15,9 @@ from sb3_clwpo.experiments import probe_state
 from sb3_clwpo.experiments.__main__ import main
 from sb3_clwpo.experiments.probe import (
     Episode,
+    agent_correlations,
     clwpo_inputs,
+    correlation,
     discounted_returns,
     load_run,
     masac_inputs,
@@ -74,6 +76,8 @@ def test_clwpo_report_on_cooperative_pong(clwpo_pong: Path) -> None:
     assert report["q_return_rows"] % 2 == 0 and report["q_return_rows"] <= 2 * report["steps_played"]
     check_ranges(report)
     assert -1.0 <= report["q_soft_return_corr"] <= 1.0 and report["mean_soft_return"] >= report["mean_return"]
+    for key in ("q_return_corr_by_agent", "q_soft_return_corr_by_agent"):
+        assert list(report[key]) == report["agents"] and all(-1.0 <= c <= 1.0 for c in report[key].values())
     policy = TINY_CLWPO["policy_kwargs"]
     assert report["encoder_dim"] == policy["embed_dim"]
     assert report["actor_input_dim"] == policy["hidden_dim"] + policy["local_dim"] + policy["embed_dim"]
@@ -89,6 +93,18 @@ def test_clwpo_report_on_cooperative_pong(clwpo_pong: Path) -> None:
     assert report["r2_train_rows"] + report["r2_test_rows"] == report["steps_played"]
 
 
+def test_per_agent_correlation_ignores_the_offset_between_agents() -> None:
+    """Agent 1's Q sits 10 above agent 0's (its larger entropy bonus): pooled, that offset hides the tracking."""
+    q = np.array([[0.0, 10.0], [1.0, 11.0], [2.0, 12.0]])
+    g = np.array([[0.0, 0.0], [1.0, 1.0], [2.0, 2.0]])
+    # By hand: deviations q (-6, 4, -5, 5, -4, 6), g (-1, -1, 0, 0, 1, 1): 4 / sqrt(154 * 4).
+    assert correlation(q, g) == pytest.approx(4.0 / math.sqrt(154.0 * 4.0), rel=1e-9)
+    by_agent = agent_correlations(q, g, ["a", "b"])
+    assert list(by_agent) == ["a", "b"] and by_agent == pytest.approx({"a": 1.0, "b": 1.0}, rel=1e-9)
+    # A constant column has no correlation.
+    assert math.isnan(agent_correlations(q, np.stack([g[:, 0], np.ones(3)], axis=1), ["a", "b"])["b"])
+
+
 def test_masac_report_from_the_command_line(masac_pistonball: Path, tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     out, json_path = tmp_path / "probe.txt", tmp_path / "numbers.json"
     argv = ["probe", str(masac_pistonball), "--episodes", "2", "--steps", "40", "--seed", "1"]
@@ -97,6 +113,7 @@ def test_masac_report_from_the_command_line(masac_pistonball: Path, tmp_path: Pa
     assert str(masac_pistonball) in printed.splitlines()[0] and "model.zip" in printed.splitlines()[0]
     for section in ("1. Q-return correlation", "2. Between-state spread", "3. Ridge R^2"):
         assert section in printed
+    assert all(f"   piston_{i}: corr(Q, G) " in printed for i in range(5))
     assert out.read_text().strip() == printed.strip()
 
     report = json.loads(json_path.read_text())

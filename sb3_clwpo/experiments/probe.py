@@ -13,7 +13,9 @@ run's env settings (``config.yml``), runs the model's networks over each whole e
    the soft Q estimates (Eq. 3-4): ``G_soft_t = r_{t+1} + gamma (alpha_i H_i(s_{t+1}) + G_soft_{t+1})`` with agent
    ``i``'s temperature and its policy's entropy at each next state (exact for discrete actions, the sampled
    ``-log pi`` for continuous ones): a low ``corr(Q, G)`` with a high ``corr(Q, G_soft)`` is a critic that tracks
-   entropy bonuses more than rewards;
+   entropy bonuses more than rewards. Both also per agent (``corr(Q_i, G_i)`` over agent ``i``'s rows): each agent's
+   soft Q carries its own entropy bonus ``alpha_i H_i / (1 - gamma)``, so with temperatures far apart the pooled
+   correlation mostly measures the offset between agents, not how well any critic tracks its returns;
 2. between-state spread of the actor's input and of the critics' input: the std over states of each
    dimension, averaged over dimensions (and agents), with the mean ``|value|`` per dimension for scale;
 3. ridge R^2 of the task's decision variables (``probe_state``) from the encoder output, the actor's input
@@ -260,6 +262,11 @@ def correlation(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.corrcoef(a, b)[0, 1])
 
 
+def agent_correlations(a: np.ndarray, b: np.ndarray, agents: Sequence[str]) -> dict[str, float]:
+    """``{agent: corr(a[:, i], b[:, i])}`` of ``(rows, n)`` arrays: one Pearson correlation per agent's column."""
+    return {agent: correlation(a[:, i], b[:, i]) for i, agent in enumerate(agents)}
+
+
 def _spread(name: str, x: np.ndarray) -> dict[str, float]:
     """Std over rows (axis 0) per dimension and mean ``|value|`` per dimension, both averaged over the rest."""
     return {f"{name}_std": float(x.std(0).mean()), f"{name}_mean_abs": float(np.abs(x).mean())}
@@ -349,6 +356,8 @@ def probe(
         "q_return_rows": int(q.size),
         "q_return_corr": correlation(q, g),
         "q_soft_return_corr": correlation(q, g_soft),
+        "q_return_corr_by_agent": agent_correlations(q, g, agents),
+        "q_soft_return_corr_by_agent": agent_correlations(q, g_soft, agents),
         "mean_soft_return": float(g_soft.mean()),
         "mean_q": float(q.mean()),
         "action_gap": float(np.concatenate([x.gap for x in inputs[:episodes]]).mean()),
@@ -393,6 +402,12 @@ def format_report(report: Mapping[str, Any]) -> str:
         "   (G sums rewards only: the soft Q also counts entropy bonuses; time-limit ends are not bootstrapped)",
         f"   corr(Q, G_soft) {_num(report['q_soft_return_corr'])} | mean G_soft {_num(report['mean_soft_return'])} "
         "(G_soft adds gamma alpha_i H_i(s') at each step, what the soft Q estimates)",
+        *(
+            f"   {agent}: corr(Q, G) {_num(report['q_return_corr_by_agent'][agent])} | "
+            f"corr(Q, G_soft) {_num(report['q_soft_return_corr_by_agent'][agent])}"
+            for agent in report["agents"]
+        ),
+        "   (per agent: each agent's own entropy bonus shifts its soft Q, which the pooled correlations mix)",
         "",
         "2. Between-state spread of the inputs (std over states per dimension, averaged over dimensions and agents)",
         "   input             | dims | std   | mean |value|",
