@@ -62,5 +62,5 @@ effective_settings:
     contrastive: true
     world_model_lr: 0.0003
     n_agents: 2
-    mixed_precision: true
+    mixed_precision: false
   seed: 2
