@@ -26,11 +26,11 @@ import torch as th
 from gymnasium import spaces
 from torch.utils.flop_counter import FlopCounterMode
 
-from sb3_clwpo import CLWPO, MASAC
 from sb3_clwpo.common.encoders import AgentImageCNN
 from sb3_clwpo.experiments.config import resolve_hyperparams, split_hyperparams
+from sb3_clwpo.experiments.registry import get_spec
 
-TASKS = {"pistonball_5": 5, "cooperative_pong": 2}
+TASKS = ("pistonball_5", "cooperative_pong")
 
 
 def frame_flops(frames: int = 8) -> tuple[float, float]:
@@ -44,20 +44,19 @@ def frame_flops(frames: int = 8) -> tuple[float, float]:
     return forward.get_total_flops() / frames, both.get_total_flops() / frames
 
 
-def settings(algo: str, task: str, cls: Any = None) -> dict[str, Any]:
-    """The run's algorithm arguments over the class defaults, with ``n_envs`` from its env settings."""
+def settings(algo: str, task: str) -> dict[str, Any]:
+    """The run's algorithm arguments over its class's defaults, with ``n_envs`` from its env settings."""
     env_kwargs, _, algo_kwargs = split_hyperparams(resolve_hyperparams(algo, task))
-    defaults = {}
-    if cls is not None:
-        defaults = {k: p.default for k, p in inspect.signature(cls.__init__).parameters.items() if p.default is not p.empty}
+    parameters = inspect.signature(get_spec(algo).load_class().__init__).parameters
+    defaults = {name: p.default for name, p in parameters.items() if p.default is not p.empty}
     return {**defaults, **algo_kwargs, "n_envs": env_kwargs["n_envs"]}
 
 
 def passes_per_agent_step(algo: str, task: str) -> tuple[float, float]:
     """``(forward-only passes, forward-and-backward passes)`` of one agent-step's frame."""
+    s = settings(algo, task)
     if algo == "ppo":
-        return 1.0, float(settings(algo, task)["n_epochs"])
-    s = settings(algo, task, {"masac": MASAC, "clwpo": CLWPO}[algo])
+        return 1.0, float(s["n_epochs"])
     assert s["gradient_steps"] == 1 and isinstance(s["train_freq"], int), s
     agent_steps_per_update = s["train_freq"] * s["n_envs"]  # per agent: all copies step at once
     if algo == "masac":
