@@ -19,6 +19,7 @@ from sb3_clwpo.experiments.probe import (
     clwpo_inputs,
     correlation,
     discounted_returns,
+    format_report,
     load_run,
     masac_inputs,
     play,
@@ -28,6 +29,7 @@ from sb3_clwpo.experiments.probe import (
     soft_returns,
 )
 from sb3_clwpo.experiments.probe_state import ridge_r2, screen_width, state_reader
+from sb3_clwpo.experiments.return_ceiling import rebuild
 from sb3_clwpo.experiments.train import train
 from tests.conftest import TINY_CLWPO, TINY_MASAC, TINY_TRAIN, tiny_env
 
@@ -69,7 +71,7 @@ def check_ranges(report: dict[str, Any], discrete: bool = True) -> None:
 
 
 def test_clwpo_report_on_cooperative_pong(clwpo_pong: Path) -> None:
-    report = probe(clwpo_pong, episodes=2, steps=60, seed=0)
+    report = probe(clwpo_pong, episodes=2, steps=60, seed=0, branch_states=4, continuations=2)
     assert (report["algo"], report["model_class"], report["task"]) == ("clwpo", "CLWPO", "cooperative_pong")
     assert report["agents"] == ["paddle_0", "paddle_1"]
     assert report["episodes_played"] >= 2 and report["steps_played"] >= 60 and report["q_return_episodes"] == 2
@@ -92,6 +94,14 @@ def test_clwpo_report_on_cooperative_pong(clwpo_pong: Path) -> None:
         assert math.isfinite(by_source["encoder"]["own_paddle_y"])
     assert report["r2_train_rows"] + report["r2_test_rows"] == report["steps_played"]
 
+    ceiling = report["return_ceiling"]
+    assert (ceiling["states"], ceiling["returns_per_state"]) == (4, 3) and ceiling["trunk_episodes"] >= 1
+    assert list(ceiling["by_agent"]) == ["paddle_0", "paddle_1"]
+    for stats in ceiling["by_agent"].values():
+        assert set(stats) == {"ceiling", "q_corr", "q_mu_corr", "mu_std", "noise_std"}
+        assert stats["noise_std"] >= 0.0 and (math.isnan(stats["ceiling"]) or 0.0 <= stats["ceiling"] <= 1.0)
+    assert "4. Return ceiling: 3 returns of each of 4 random states" in format_report(report)
+
 
 def test_per_agent_correlation_ignores_the_offset_between_agents() -> None:
     """Agent 1's Q sits 10 above agent 0's (its larger entropy bonus): pooled, that offset hides the tracking."""
@@ -107,11 +117,11 @@ def test_per_agent_correlation_ignores_the_offset_between_agents() -> None:
 
 def test_masac_report_from_the_command_line(masac_pistonball: Path, tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     out, json_path = tmp_path / "probe.txt", tmp_path / "numbers.json"
-    argv = ["probe", str(masac_pistonball), "--episodes", "2", "--steps", "40", "--seed", "1"]
+    argv = ["probe", str(masac_pistonball), "--episodes", "2", "--steps", "40", "--seed", "1", "--branch-states", "3"]
     assert main([*argv, "--out", str(tmp_path), "--json", str(json_path)]) == 0  # a folder gets probe.txt
     printed = capsys.readouterr().out
     assert str(masac_pistonball) in printed.splitlines()[0] and "model.zip" in printed.splitlines()[0]
-    for section in ("1. Q-return correlation", "2. Between-state spread", "3. Ridge R^2"):
+    for section in ("1. Q-return correlation", "2. Between-state spread", "3. Ridge R^2", "4. Return ceiling: 3 returns"):
         assert section in printed
     assert all(f"   piston_{i}: corr(Q, G) " in printed for i in range(5))
     assert out.read_text().strip() == printed.strip()
@@ -138,8 +148,9 @@ def test_masac_report_from_the_command_line(masac_pistonball: Path, tmp_path: Pa
 def test_task_without_state_reader_skips_the_read_outs(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     run = tiny_run(tmp_path, "masac", "pursuit")
     json_path = tmp_path / "probe.json"
-    assert main(["probe", str(run), "--episodes", "2", "--steps", "0", "--json", str(json_path)]) == 0
+    assert main(["probe", str(run), "--episodes", "2", "--steps", "0", "--branch-states", "0", "--json", str(json_path)]) == 0
     printed = capsys.readouterr().out
+    assert "4. Return ceiling: skipped (--branch-states 0)." in printed
     assert "3. Ridge R^2 of the decision variables: skipped, task 'pursuit' has no game-state reader" in printed
     report = json.loads(json_path.read_text())
     assert report["r2"] is None and "pursuit" in report["r2_note"]
@@ -150,8 +161,10 @@ def test_continuous_actions(tmp_path: Path) -> None:
     """Box actions: the critics get the scaled joint action, own slot included (``own_actions``)."""
     hyperparams = {**TINY["masac"], "continuous": True}
     run = train("masac", "pistonball_5", episodes=2, hyperparams=hyperparams, log_folder=tmp_path, progress_bar=False)
-    report = probe(run, episodes=2, steps=0)
+    report = probe(run, episodes=2, steps=0, branch_states=3, continuations=1)
     check_ranges(report, discrete=False)
+    # Continuous actions replay exactly too (the env's own actions are kept, not the scaled ones).
+    assert report["return_ceiling"]["states"] == 3
     # With --steps 0 exactly --episodes episodes are played, and section 1 uses them all.
     assert report["episodes_played"] == 2 and report["q_return_rows"] == 5 * report["steps_played"]
     assert report["r2"] is not None
@@ -208,6 +221,27 @@ def test_play_records_whole_episodes_with_the_state_each_observation_shows(clwpo
         # Row 0 is the episode's first observation: the ball starts at the centre of the 480 x 280 screen.
         np.testing.assert_array_equal(ep.state[0, :, :2], [[240.0, 140.0], [240.0, 140.0]])
         assert not (ep.state[1:, 0, :2] == [240.0, 140.0]).all(axis=-1).any()
+
+
+def test_replaying_an_episode_from_its_seed_rebuilds_it(clwpo_pong: Path) -> None:
+    """The return ceiling rebuilds states by replay: the same seed and actions give the same frames and rewards."""
+    config, model = load_run(clwpo_pong)
+    env = probe_env(config, seed=0)
+    env.seed(11)
+    episode = play(model, env, episodes=1, steps=0, reader=None)[0]
+    t = len(episode.rewards) // 2
+    assert episode.env_actions is not None and episode.policy_states is not None and t > 0
+    assert len(episode.policy_states) == len(episode.rewards) and episode.policy_states[t] is not None
+    rebuild(env, 11, episode, t)
+    for action, frames, reward in zip(episode.env_actions[t:-1], episode.obs[t + 1 :], episode.rewards[t:-1], strict=True):
+        obs, rewards, _, _ = env.step(action)
+        np.testing.assert_array_equal(obs, frames)
+        np.testing.assert_array_equal(rewards, reward)
+    # Other actions lead elsewhere, and the rebuild says so.
+    changed = episode._replace(env_actions=(episode.env_actions + 1) % 3)
+    with pytest.raises(RuntimeError, match=r"not deterministic given its seed and actions.*--branch-states 0"):
+        rebuild(env, 11, changed, t)
+    env.close()
 
 
 def test_masac_inputs(masac_pistonball: Path) -> None:
@@ -356,6 +390,10 @@ def test_errors_name_the_fix(tmp_path: Path, capsys: pytest.CaptureFixture) -> N
         probe(ppo, episodes=0)
     with pytest.raises(ValueError, match=r"steps \(--steps\) must be >= 0"):
         probe(ppo, steps=-1)
+    with pytest.raises(ValueError, match=r"branch_states \(--branch-states\) must be 0 or >= 2.*--branch-states 0 to skip"):
+        probe(ppo, branch_states=1)
+    with pytest.raises(ValueError, match=r"continuations \(--continuations\) >= 1"):
+        probe(ppo, continuations=0)
 
 
 def test_report_path_puts_reports_into_folders(tmp_path: Path) -> None:

@@ -25,6 +25,8 @@ from sb3_clwpo.experiments.registry import ALGOS
 
 # probe's default seed (probe.DEFAULT_SEED), without importing probe (torch) for --help.
 DEFAULT_FIGURE_SEED = 123
+# probe's return-ceiling defaults (return_ceiling.DEFAULT_STATES, DEFAULT_CONTINUATIONS), for the same reason.
+DEFAULT_BRANCH_STATES, DEFAULT_CONTINUATIONS = 32, 2
 
 
 def parse_marks(text: str) -> list[int]:
@@ -111,7 +113,19 @@ def _plot(args: argparse.Namespace) -> int:
 def _probe(args: argparse.Namespace) -> int:
     from sb3_clwpo.experiments.probe import run_probe
 
-    print(run_probe(args.run_folder, args.episodes, args.steps, args.seed, args.device, args.out, args.json))
+    print(
+        run_probe(
+            args.run_folder,
+            args.episodes,
+            args.steps,
+            args.seed,
+            args.device,
+            args.out,
+            args.json,
+            args.branch_states,
+            args.continuations,
+        )
+    )
     return 0
 
 
@@ -231,6 +245,15 @@ def make_parser() -> argparse.ArgumentParser:
         "--steps", type=int, default=5_000, help="team steps for the input spread and read-outs (whole episodes)"
     )
     probe.add_argument("--seed", type=int, default=123, help="seed of the probe's env and of the policy's sampling")
+    probe.add_argument(
+        "--branch-states",
+        type=int,
+        default=DEFAULT_BRANCH_STATES,
+        help="states whose returns the return ceiling (section 4) samples by replaying and continuing them; 0 skips it",
+    )
+    probe.add_argument(
+        "--continuations", type=int, default=DEFAULT_CONTINUATIONS, help="policy continuations from each of those states"
+    )
     probe.add_argument("--device", default="cpu", help="torch device of the model")
     probe.add_argument("--out", help="also write the report to this file (a folder: FOLDER/probe.txt)")
     probe.add_argument("--json", help="write the numbers as JSON to this file (a folder: FOLDER/probe.json)")

@@ -22,6 +22,10 @@ run's env settings (``config.yml``), runs the model's networks over each whole e
    and the critics' input of each agent: standardised inputs, ridge strength picked on the last fifth of the
    first 70% of episodes, R^2 on the last 30% (1: a linear read-out recovers it; 0: no better than the mean).
    Tasks without a state reader (``pursuit``) skip it with a note.
+4. the return ceiling (``return_ceiling``): how high ``corr(Q, G)`` can go at all, since one realised return is a
+   noisy sample of what a critic estimates, and the critic's correlation with that estimate ``E[G | history, a]``
+   itself, from the returns of random states of the policy's episodes, each replayed and continued several times
+   (``--branch-states 0`` skips it).
 
 The inputs: CLWPO's encoder output is ``Posterior.embed``; its actor reads agent ``i``'s features
 ``f^i_t = [h^i_t, s^i_t, e^i_t]`` (GRU state, local-latent mean and encoder output) and its critics every
@@ -46,28 +50,23 @@ import yaml
 from gymnasium import spaces
 from stable_baselines3.common.base_class import BaseAlgorithm
 
-from sb3_clwpo.common.env_util import make_vec_env
 from sb3_clwpo.common.soft_actor_critic import action_gaps
-from sb3_clwpo.common.vec_env import MultiAgentVecEnv
 from sb3_clwpo.experiments import runs
-from sb3_clwpo.experiments.config import split_hyperparams
+from sb3_clwpo.experiments.probe_play import Episode, discounted_returns, play, probe_env
 from sb3_clwpo.experiments.probe_state import StateReader, ridge_r2, state_reader
 from sb3_clwpo.experiments.registry import ALGOS
+from sb3_clwpo.experiments.return_ceiling import (
+    DEFAULT_CONTINUATIONS,
+    DEFAULT_STATES,
+    Branches,
+    ceiling_stats,
+    return_ceiling,
+)
 
 SUPPORTED_CLASSES = ("sb3_clwpo:CLWPO", "sb3_clwpo:MASAC")
 DEFAULT_EPISODES, DEFAULT_STEPS, DEFAULT_SEED = 20, 5_000, 123
 TEST_FRACTION = 0.3
 SOURCES = {"encoder": "encoder output", "actor_input": "actor input", "critic_input": "critics' input"}
-
-
-class Episode(NamedTuple):
-    """One played episode of one env copy; row ``t`` is the observation and the action taken on it."""
-
-    obs: np.ndarray  # (T, n, *obs_shape) as the env returned them
-    actions: np.ndarray  # (T, n) discrete or (T, n, A) scaled to [-1, 1] (the replay buffer's actions)
-    rewards: np.ndarray  # (T, n) float64, reward after the action of row t
-    state: np.ndarray | None  # (T, n, V) the decision variables, None without a state reader
-    terminated: bool  # ended by the game (not the time limit)
 
 
 class Inputs(NamedTuple):
@@ -144,41 +143,6 @@ def load_run(run_folder: str | Path, device: str = "cpu") -> tuple[dict[str, Any
     return load_finished_run(run_folder, "probe", SUPPORTED_CLASSES, "CLWPO and MASAC", device)
 
 
-def probe_env(config: Mapping[str, Any], seed: int) -> MultiAgentVecEnv:
-    """One in-process copy of the run's task with the run's env settings (``n_envs`` 1, ``num_cpus`` 0)."""
-    env_kwargs, _, _ = split_hyperparams(config.get("hyperparams") or {})
-    env_kwargs.pop("n_envs", None)
-    env_kwargs.pop("num_cpus", None)
-    return make_vec_env(config["task"], n_envs=1, seed=seed, **env_kwargs)
-
-
-def play(model: BaseAlgorithm, env: MultiAgentVecEnv, episodes: int, steps: int, reader: StateReader | None) -> list[Episode]:
-    """Whole episodes of the model's stochastic policy on one copy, until there are ``episodes`` and ``steps`` steps."""
-    obs, state = env.reset(), None
-    start = np.ones(env.num_envs, dtype=bool)
-    box = isinstance(model.action_space, spaces.Box)
-    played: list[Episode] = []
-    rows: dict[str, list[np.ndarray]] = {"obs": [], "actions": [], "rewards": [], "state": []}
-    total = 0  # steps of the finished episodes
-    while len(played) < episodes or total < steps:
-        # CLWPO carries its recurrent state; MASAC's predict passes it through as None.
-        action, state = model.predict(obs, state=state, episode_start=start, deterministic=False)  # type: ignore[arg-type]
-        rows["obs"].append(np.asarray(obs))
-        rows["actions"].append(model.policy.scale_action(action) if box else np.asarray(action))
-        if reader is not None:
-            rows["state"].append(reader(env))
-        obs, reward, dones, infos = env.step(action)
-        rows["rewards"].append(np.asarray(reward, dtype=np.float64))
-        start = dones
-        if dones[0]:
-            total += len(rows["rewards"])
-            truncated = bool(infos[0].get("TimeLimit.truncated", False))
-            stacked = {key: np.stack(value) if value else None for key, value in rows.items()}
-            played.append(Episode(stacked["obs"], stacked["actions"], stacked["rewards"], stacked["state"], not truncated))  # type: ignore[arg-type]
-            rows = {key: [] for key in rows}
-    return played
-
-
 def _taken_q(model: BaseAlgorithm, state: th.Tensor, actions: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
     """
     The first critic's ``Q(s_t, a_t)`` of the actions taken and its action gap: ``(T, D), (T, n[, A]) -> 2 x (T, n)``.
@@ -245,15 +209,6 @@ def soft_returns(rewards: np.ndarray, entropy: np.ndarray, alpha: np.ndarray, ga
     return discounted_returns(rewards + gamma * bonus, gamma)
 
 
-def discounted_returns(rewards: np.ndarray, gamma: float) -> np.ndarray:
-    """``G_t = r_{t+1} + gamma G_{t+1}`` backwards over one episode (0 after its end), ``(T, n)``."""
-    returns, following = np.zeros_like(rewards), np.zeros(rewards.shape[1:])
-    for t in range(len(rewards) - 1, -1, -1):
-        following = rewards[t] + gamma * following
-        returns[t] = following
-    return returns
-
-
 def correlation(a: np.ndarray, b: np.ndarray) -> float:
     """Pearson correlation of the flattened arrays; nan when either is constant."""
     a, b = a.ravel(), b.ravel()
@@ -301,6 +256,8 @@ def probe(
     steps: int = DEFAULT_STEPS,
     seed: int = DEFAULT_SEED,
     device: str = "cpu",
+    branch_states: int = DEFAULT_STATES,
+    continuations: int = DEFAULT_CONTINUATIONS,
 ) -> dict[str, Any]:
     """
     The numbers of the report (see the module docstring) of one run folder.
@@ -310,12 +267,20 @@ def probe(
     :param steps: Team steps for sections 2 and 3 (whole episodes are played until there are this many)
     :param seed: Seed of the probe's env and of the policy's action sampling
     :param device: Torch device of the model
-    :return: A JSON-ready mapping (``q_return_corr``, ``actor_input_std``, ``critic_input_std``, ``r2`` ...)
+    :param branch_states: States whose returns section 4 samples (``return_ceiling``); 0 skips section 4
+    :param continuations: Continuations of the policy from each of those states, besides the trunk's own return
+    :return: A JSON-ready mapping (``q_return_corr``, ``actor_input_std``, ``critic_input_std``, ``r2``,
+        ``return_ceiling`` ...)
     """
     if episodes < 1:
         raise ValueError(f"episodes (--episodes) must be >= 1, got {episodes}; pass a positive number of episodes.")
     if steps < 0:
         raise ValueError(f"steps (--steps) must be >= 0, got {steps}; pass 0 to play --episodes episodes only.")
+    if branch_states != 0 and (branch_states < 2 or continuations < 1):
+        raise ValueError(
+            f"branch_states (--branch-states) must be 0 or >= 2 and continuations (--continuations) >= 1, got "
+            f"{branch_states} and {continuations}; pass --branch-states 0 to skip the return ceiling."
+        )
     config, model = load_run(run_folder, device)
     print(f"probe: playing {run_folder} for at least {episodes} episodes and {steps} steps ...", file=sys.stderr)
     task = config["task"]
@@ -327,7 +292,8 @@ def probe(
         played = play(model, env, episodes, steps, reader)
     finally:
         env.close()
-    inputs = [(clwpo_inputs if hasattr(model.policy, "representation") else masac_inputs)(model, ep) for ep in played]
+    inputs_of = clwpo_inputs if hasattr(model.policy, "representation") else masac_inputs
+    inputs = [inputs_of(model, ep) for ep in played]
 
     q = np.concatenate([x.q for x in inputs[:episodes]])
     gamma: float = model.gamma  # type: ignore[attr-defined]
@@ -367,8 +333,12 @@ def probe(
         "critic_input_dim": int(critic.shape[-1]),
         **_spread("actor_input", actor),
         **_spread("critic_input", critic),
-        **dict.fromkeys(("r2", "r2_variables", "r2_note", "r2_train_rows", "r2_test_rows")),
+        **dict.fromkeys(("r2", "r2_variables", "r2_note", "r2_train_rows", "r2_test_rows", "return_ceiling")),
     }
+    if branch_states:
+        report["return_ceiling"] = _ceiling_report(
+            return_ceiling(model, config, lambda ep: inputs_of(model, ep).q, branch_states, continuations, seed), agents
+        )
     if reader is None:
         report["r2_note"] = f"task {task!r} has no game-state reader (readers: cooperative_pong and the pistonball tasks)"
     elif len(played) < 2:
@@ -377,6 +347,18 @@ def probe(
         report["r2"], report["r2_train_rows"], report["r2_test_rows"] = _read_outs(inputs, played, reader, agents)
         report["r2_variables"] = dict(zip(reader.variables, reader.labels, strict=True))
     return report
+
+
+def _ceiling_report(branches: Branches, agents: Sequence[str]) -> dict[str, Any]:
+    """Section 4's numbers: ``ceiling_stats`` per agent, with what was sampled."""
+    stats = ceiling_stats(branches.returns, branches.q)
+    return {
+        "states": int(branches.returns.shape[0]),
+        "returns_per_state": int(branches.returns.shape[1]),
+        "trunk_episodes": branches.trunk_episodes,
+        "env_steps": branches.env_steps,
+        "by_agent": {agent: {key: float(values[i]) for key, values in stats.items()} for i, agent in enumerate(agents)},
+    }
 
 
 def _num(value: float | None) -> str:
@@ -416,15 +398,18 @@ def format_report(report: Mapping[str, Any]) -> str:
         lines.append(
             f"   {name:17s} | {report[key + '_dim']:4d} | {_num(report[key + '_std'])} | {_num(report[key + '_mean_abs'])}"
         )
-    lines.append("")
+    return "\n".join([*lines, "", *_r2_lines(report), "", *_ceiling_lines(report)])
+
+
+def _r2_lines(report: Mapping[str, Any]) -> list[str]:
+    """Section 3 of the report."""
     if report["r2"] is None:
-        lines.append(f"3. Ridge R^2 of the decision variables: skipped, {report['r2_note']}.")
-        return "\n".join(lines)
+        return [f"3. Ridge R^2 of the decision variables: skipped, {report['r2_note']}."]
     labels = report["r2_variables"]
-    lines.append(
+    lines = [
         f"3. Ridge R^2 on the last {TEST_FRACTION:.0%} of episodes ({report['r2_train_rows']} train rows, "
         f"{report['r2_test_rows']} test rows; 1: linear read-out, 0: no better than the mean)"
-    )
+    ]
     width = max(5, *(len(agent) for agent in report["r2"]))
     header = " | ".join(f"{label:>6s}" for label in labels.values())
     lines.append(f"   {'agent':{width}s} | {'input':14s} | dims | {header}")
@@ -432,7 +417,31 @@ def format_report(report: Mapping[str, Any]) -> str:
         for source, scores in by_source.items():
             row = " | ".join(f"{_num(scores[key]):>{max(6, len(label))}s}" for key, label in labels.items())
             lines.append(f"   {agent:{width}s} | {SOURCES[source]:14s} | {report[source + '_dim']:4d} | {row}")
-    return "\n".join(lines)
+    return lines
+
+
+def _ceiling_lines(report: Mapping[str, Any]) -> list[str]:
+    """Section 4 of the report."""
+    ceiling = report["return_ceiling"]
+    if ceiling is None:
+        return ["4. Return ceiling: skipped (--branch-states 0)."]
+    width = max(5, *(len(agent) for agent in ceiling["by_agent"]))
+    lines = [
+        f"4. Return ceiling: {ceiling['returns_per_state']} returns of each of {ceiling['states']} random states of "
+        f"{ceiling['trunk_episodes']} episodes (the episode's own and {ceiling['returns_per_state'] - 1} "
+        f"continuations of the policy after the same a_t; {ceiling['env_steps']} team steps)",
+        f"   {'agent':{width}s} | ceiling | corr(Q, G) | corr(Q, E[G]) | std of E[G] | std of G - E[G]",
+    ]
+    for agent, stats in ceiling["by_agent"].items():
+        lines.append(
+            f"   {agent:{width}s} | {_num(stats['ceiling']):>7s} | {_num(stats['q_corr']):>10s} | "
+            f"{_num(stats['q_mu_corr']):>13s} | {_num(stats['mu_std']):>11s} | {_num(stats['noise_std']):>15s}"
+        )
+    lines += [
+        "   (ceiling: the highest corr(Q, G) any critic can reach against single returns, sqrt(Var E[G] / Var G);",
+        "   corr(Q, E[G]): the critic against what it estimates, the returns' sampling noise taken out)",
+    ]
+    return lines
 
 
 def _jsonable(value: Any) -> Any:
@@ -462,13 +471,15 @@ def run_probe(
     device: str = "cpu",
     out: str | Path | None = None,
     json_path: str | Path | None = None,
+    branch_states: int = DEFAULT_STATES,
+    continuations: int = DEFAULT_CONTINUATIONS,
 ) -> str:
     """
     ``probe`` and ``format_report``; writes the text to ``out`` and the numbers to ``json_path`` when given (a folder
     gets ``probe.txt`` / ``probe.json``; both are resolved before the minutes of play, not after).
     """
     out, json_path = report_path(out, "probe.txt"), report_path(json_path, "probe.json")
-    report = probe(run_folder, episodes, steps, seed, device)
+    report = probe(run_folder, episodes, steps, seed, device, branch_states, continuations)
     text = format_report(report)
     for path, content in ((out, text + "\n"), (json_path, json.dumps(_jsonable(report), indent=2) + "\n")):
         if path is not None:
