@@ -29,7 +29,7 @@ from sb3_clwpo.experiments.probe import (
     soft_returns,
 )
 from sb3_clwpo.experiments.probe_state import ridge_r2, screen_width, state_reader
-from sb3_clwpo.experiments.return_ceiling import rebuild
+from sb3_clwpo.experiments.return_ceiling import rebuild, return_ceiling
 from sb3_clwpo.experiments.train import train
 from tests.conftest import TINY_CLWPO, TINY_MASAC, TINY_TRAIN, tiny_env
 
@@ -242,6 +242,19 @@ def test_replaying_an_episode_from_its_seed_rebuilds_it(clwpo_pong: Path) -> Non
     with pytest.raises(RuntimeError, match=r"not deterministic given its seed and actions.*--branch-states 0"):
         rebuild(env, 11, changed, t)
     env.close()
+
+
+def test_continuations_discount_the_rewards_after_the_same_action(clwpo_pong: Path) -> None:
+    """In 15-step pong episodes the ball never leaves the screen: every return from a state is the same number."""
+    config, model = load_run(clwpo_pong)
+    branches = return_ceiling(model, config, lambda ep: np.zeros(ep.rewards.shape), states=6, continuations=2, seed=4)
+    assert branches.returns.shape == (6, 3, 2) and branches.q.shape == (6, 2) and branches.trunk_episodes >= 2
+    # Column 0 is the trunk's own G_t; the continuations sample other actions after a_t, yet earn the same rewards
+    # (max_reward / max_cycles per step) until the same time limit, discounted from the same step (float32 rewards).
+    np.testing.assert_allclose(branches.returns[:, 1:], np.repeat(branches.returns[:, :1], 2, axis=1), rtol=1e-6)
+    assert len(np.unique(branches.returns[:, 0, 0])) > 1  # states at different steps before the time limit
+    # Each continuation rebuilt its state (t replayed steps, a_t) and stepped to the episode's end.
+    assert branches.env_steps == 2 * 6 * 15
 
 
 def test_masac_inputs(masac_pistonball: Path) -> None:
