@@ -19,6 +19,7 @@ from sb3_clwpo.experiments.probe import (
     clwpo_inputs,
     correlation,
     discounted_returns,
+    episode_intervals,
     format_report,
     load_run,
     masac_inputs,
@@ -80,6 +81,8 @@ def test_clwpo_report_on_cooperative_pong(clwpo_pong: Path) -> None:
     assert -1.0 <= report["q_soft_return_corr"] <= 1.0 and report["mean_soft_return"] >= report["mean_return"]
     for key in ("q_return_corr_by_agent", "q_soft_return_corr_by_agent"):
         assert list(report[key]) == report["agents"] and all(-1.0 <= c <= 1.0 for c in report[key].values())
+    for key in ("q_return_corr_interval_by_agent", "q_soft_return_corr_interval_by_agent"):
+        assert list(report[key]) == report["agents"] and all(-1.0 <= lo <= hi <= 1.0 for lo, hi in report[key].values())
     policy = TINY_CLWPO["policy_kwargs"]
     assert report["encoder_dim"] == policy["embed_dim"]
     assert report["actor_input_dim"] == policy["hidden_dim"] + policy["local_dim"] + policy["embed_dim"]
@@ -113,6 +116,20 @@ def test_per_agent_correlation_ignores_the_offset_between_agents() -> None:
     assert list(by_agent) == ["a", "b"] and by_agent == pytest.approx({"a": 1.0, "b": 1.0}, rel=1e-9)
     # A constant column has no correlation.
     assert math.isnan(agent_correlations(q, np.stack([g[:, 0], np.ones(3)], axis=1), ["a", "b"])["b"])
+
+
+def test_episode_intervals_resample_whole_episodes() -> None:
+    # Two copies of one episode: every resample is that episode again, so the interval is its correlation.
+    q, g = np.array([[0.0, 1.0], [1.0, 0.0], [2.0, 5.0]]), np.array([[0.0, 2.0], [2.0, 1.0], [3.0, 3.0]])
+    expected = [correlation(q[:, i], g[:, i]) for i in range(2)]
+    np.testing.assert_allclose(episode_intervals([q, q], [g, g], seed=0, draws=50), [[c, c] for c in expected], rtol=1e-9)
+    # Episodes that disagree (corr +1 and -1, 0 together): a quarter of the draws repeat each of them, so the 90%
+    # interval runs from -1 to 1.
+    up = np.arange(3.0)[:, None]
+    bounds = episode_intervals([up, up], [up, up[::-1]], seed=0, draws=4_000)
+    np.testing.assert_allclose(bounds, [[-1.0, 1.0]], atol=1e-9)
+    # A constant return has no correlation in any draw.
+    assert np.isnan(episode_intervals([up, up], [np.ones((3, 1))] * 2, seed=0, draws=10)).all()
 
 
 def test_masac_report_from_the_command_line(masac_pistonball: Path, tmp_path: Path, capsys: pytest.CaptureFixture) -> None:

@@ -38,9 +38,8 @@ Usage::
 """
 
 import json
-import os
 import sys
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, NamedTuple
 
@@ -53,6 +52,7 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from sb3_clwpo.common.soft_actor_critic import action_gaps
 from sb3_clwpo.experiments import runs
 from sb3_clwpo.experiments.probe_play import Episode, discounted_returns, play, probe_env
+from sb3_clwpo.experiments.probe_report import SOURCES, TEST_FRACTION, format_report, jsonable, report_path
 from sb3_clwpo.experiments.probe_state import StateReader, ridge_r2, state_reader
 from sb3_clwpo.experiments.registry import ALGOS
 from sb3_clwpo.experiments.return_ceiling import (
@@ -64,9 +64,8 @@ from sb3_clwpo.experiments.return_ceiling import (
 )
 
 SUPPORTED_CLASSES = ("sb3_clwpo:CLWPO", "sb3_clwpo:MASAC")
+INTERVAL, INTERVAL_DRAWS = 0.9, 2_000  # section 1's per-agent intervals: 90%, from 2000 episode resamples
 DEFAULT_EPISODES, DEFAULT_STEPS, DEFAULT_SEED = 20, 5_000, 123
-TEST_FRACTION = 0.3
-SOURCES = {"encoder": "encoder output", "actor_input": "actor input", "critic_input": "critics' input"}
 
 
 class Inputs(NamedTuple):
@@ -222,6 +221,35 @@ def agent_correlations(a: np.ndarray, b: np.ndarray, agents: Sequence[str]) -> d
     return {agent: correlation(a[:, i], b[:, i]) for i, agent in enumerate(agents)}
 
 
+def episode_intervals(a: Sequence[np.ndarray], b: Sequence[np.ndarray], seed: int, draws: int = INTERVAL_DRAWS) -> np.ndarray:
+    """
+    ``INTERVAL`` bootstrap intervals of each agent's ``corr(a, b)`` over episodes, ``(n, 2)`` (nan if undefined).
+
+    The rows of one episode are far from independent (a state and its successor have nearly the same Q and G), so
+    the interval resamples whole episodes with replacement; each draw's correlation is computed exactly from the
+    episodes' sums (count, a, b, a^2, b^2, ab per agent).
+
+    :param a: Per episode ``(T_e, n)``, e.g. Q
+    :param b: Per episode ``(T_e, n)``, e.g. the realised returns
+    :param seed: Seed of the resampling
+    :param draws: Bootstrap draws
+    """
+    sums = np.stack(
+        [
+            np.stack([np.full(x.shape[1], len(x)), x.sum(0), y.sum(0), (x * x).sum(0), (y * y).sum(0), (x * y).sum(0)])
+            for x, y in zip(a, b, strict=True)
+        ]
+    )  # (E, 6, n)
+    counts = np.random.default_rng(seed).multinomial(len(a), np.full(len(a), 1.0 / len(a)), size=draws)  # (draws, E)
+    m, sa, sb, saa, sbb, sab = np.einsum("de,ekn->kdn", counts, sums)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        corr = (sab / m - sa * sb / m**2) / np.sqrt((saa / m - (sa / m) ** 2) * (sbb / m - (sb / m) ** 2))
+    corr[~np.isfinite(corr)] = np.nan
+    if np.isnan(corr).all(axis=0).any():
+        return np.full((corr.shape[1], 2), np.nan)
+    return np.nanquantile(corr, [(1.0 - INTERVAL) / 2, (1.0 + INTERVAL) / 2], axis=0).T
+
+
 def _spread(name: str, x: np.ndarray) -> dict[str, float]:
     """Std over rows (axis 0) per dimension and mean ``|value|`` per dimension, both averaged over the rest."""
     return {f"{name}_std": float(x.std(0).mean()), f"{name}_mean_abs": float(np.abs(x).mean())}
@@ -295,13 +323,14 @@ def probe(
     inputs_of = clwpo_inputs if hasattr(model.policy, "representation") else masac_inputs
     inputs = [inputs_of(model, ep) for ep in played]
 
-    q = np.concatenate([x.q for x in inputs[:episodes]])
+    q_parts = [x.q for x in inputs[:episodes]]
     gamma: float = model.gamma  # type: ignore[attr-defined]
     alpha = model.log_ent_coef.detach().exp().cpu().numpy().astype(np.float64)  # type: ignore[attr-defined]
-    g = np.concatenate([discounted_returns(ep.rewards, gamma) for ep in played[:episodes]])
-    g_soft = np.concatenate(
-        [soft_returns(ep.rewards, x.entropy, alpha, gamma) for ep, x in zip(played[:episodes], inputs[:episodes], strict=True)]
-    )
+    g_parts = [discounted_returns(ep.rewards, gamma) for ep in played[:episodes]]
+    g_soft_parts = [
+        soft_returns(ep.rewards, x.entropy, alpha, gamma) for ep, x in zip(played[:episodes], inputs[:episodes], strict=True)
+    ]
+    q, g, g_soft = (np.concatenate(parts) for parts in (q_parts, g_parts, g_soft_parts))
     actor = np.concatenate([x.actor_input for x in inputs])
     critic = np.concatenate([x.critic_input for x in inputs])
     report: dict[str, Any] = {
@@ -324,6 +353,10 @@ def probe(
         "q_soft_return_corr": correlation(q, g_soft),
         "q_return_corr_by_agent": agent_correlations(q, g, agents),
         "q_soft_return_corr_by_agent": agent_correlations(q, g_soft, agents),
+        "q_return_corr_interval_by_agent": dict(zip(agents, episode_intervals(q_parts, g_parts, seed).tolist(), strict=True)),
+        "q_soft_return_corr_interval_by_agent": dict(
+            zip(agents, episode_intervals(q_parts, g_soft_parts, seed).tolist(), strict=True)
+        ),
         "mean_soft_return": float(g_soft.mean()),
         "mean_q": float(q.mean()),
         "action_gap": float(np.concatenate([x.gap for x in inputs[:episodes]]).mean()),
@@ -361,108 +394,6 @@ def _ceiling_report(branches: Branches, agents: Sequence[str]) -> dict[str, Any]
     }
 
 
-def _num(value: float | None) -> str:
-    return "nan" if value is None or not np.isfinite(value) else f"{value:.3f}"
-
-
-def format_report(report: Mapping[str, Any]) -> str:
-    """The printed report of ``probe``'s numbers."""
-    alpha = np.array(report["alpha"])
-    lines = [
-        f"probe of {report['run_folder']} (model {report['model']})",
-        f"{report['model_class']} (algo {report['algo']}) on {report['task']}, run seed {report['seed']}; "
-        f"probe seed {report['probe_seed']}, the model's stochastic policy",
-        f"played {report['episodes_played']} episodes, {report['steps_played']} steps "
-        f"({report['terminated_episodes']} ended by the game, the others by the time limit)",
-        "",
-        f"1. Q-return correlation (first critic, actions taken; first {report['q_return_episodes']} episodes, "
-        f"{report['q_return_rows']} agent-steps)",
-        f"   gamma {report['gamma']:.3f}; temperatures alpha mean {_num(alpha.mean())} "
-        f"(min {_num(alpha.min())}, max {_num(alpha.max())})",
-        f"   corr(Q, G) {_num(report['q_return_corr'])} | mean Q {_num(report['mean_q'])} | "
-        f"mean G {_num(report['mean_return'])} | action gap (max_a Q - min_a Q) {_num(report['action_gap'])}",
-        "   (G sums rewards only: the soft Q also counts entropy bonuses; time-limit ends are not bootstrapped)",
-        f"   corr(Q, G_soft) {_num(report['q_soft_return_corr'])} | mean G_soft {_num(report['mean_soft_return'])} "
-        "(G_soft adds gamma alpha_i H_i(s') at each step, what the soft Q estimates)",
-        *(
-            f"   {agent}: corr(Q, G) {_num(report['q_return_corr_by_agent'][agent])} | "
-            f"corr(Q, G_soft) {_num(report['q_soft_return_corr_by_agent'][agent])}"
-            for agent in report["agents"]
-        ),
-        "   (per agent: each agent's own entropy bonus shifts its soft Q, which the pooled correlations mix)",
-        "",
-        "2. Between-state spread of the inputs (std over states per dimension, averaged over dimensions and agents)",
-        "   input             | dims | std   | mean |value|",
-    ]
-    for name, key in (("actor (per agent)", "actor_input"), ("critics (joint)", "critic_input")):
-        lines.append(
-            f"   {name:17s} | {report[key + '_dim']:4d} | {_num(report[key + '_std'])} | {_num(report[key + '_mean_abs'])}"
-        )
-    return "\n".join([*lines, "", *_r2_lines(report), "", *_ceiling_lines(report)])
-
-
-def _r2_lines(report: Mapping[str, Any]) -> list[str]:
-    """Section 3 of the report."""
-    if report["r2"] is None:
-        return [f"3. Ridge R^2 of the decision variables: skipped, {report['r2_note']}."]
-    labels = report["r2_variables"]
-    lines = [
-        f"3. Ridge R^2 on the last {TEST_FRACTION:.0%} of episodes ({report['r2_train_rows']} train rows, "
-        f"{report['r2_test_rows']} test rows; 1: linear read-out, 0: no better than the mean)"
-    ]
-    width = max(5, *(len(agent) for agent in report["r2"]))
-    header = " | ".join(f"{label:>6s}" for label in labels.values())
-    lines.append(f"   {'agent':{width}s} | {'input':14s} | dims | {header}")
-    for agent, by_source in report["r2"].items():
-        for source, scores in by_source.items():
-            row = " | ".join(f"{_num(scores[key]):>{max(6, len(label))}s}" for key, label in labels.items())
-            lines.append(f"   {agent:{width}s} | {SOURCES[source]:14s} | {report[source + '_dim']:4d} | {row}")
-    return lines
-
-
-def _ceiling_lines(report: Mapping[str, Any]) -> list[str]:
-    """Section 4 of the report."""
-    ceiling = report["return_ceiling"]
-    if ceiling is None:
-        return ["4. Return ceiling: skipped (--branch-states 0)."]
-    width = max(5, *(len(agent) for agent in ceiling["by_agent"]))
-    lines = [
-        f"4. Return ceiling: {ceiling['returns_per_state']} returns of each of {ceiling['states']} random states of "
-        f"{ceiling['trunk_episodes']} episodes (the episode's own and {ceiling['returns_per_state'] - 1} "
-        f"continuations of the policy after the same a_t; {ceiling['env_steps']} team steps)",
-        f"   {'agent':{width}s} | ceiling | corr(Q, G) | corr(Q, E[G]) | std of E[G] | std of G - E[G]",
-    ]
-    for agent, stats in ceiling["by_agent"].items():
-        lines.append(
-            f"   {agent:{width}s} | {_num(stats['ceiling']):>7s} | {_num(stats['q_corr']):>10s} | "
-            f"{_num(stats['q_mu_corr']):>13s} | {_num(stats['mu_std']):>11s} | {_num(stats['noise_std']):>15s}"
-        )
-    lines += [
-        "   (ceiling: the highest corr(Q, G) any critic can reach against single returns, sqrt(Var E[G] / Var G);",
-        "   corr(Q, E[G]): the critic against what it estimates, the returns' sampling noise taken out)",
-    ]
-    return lines
-
-
-def _jsonable(value: Any) -> Any:
-    """Non-finite floats as None (strict JSON)."""
-    if isinstance(value, dict):
-        return {key: _jsonable(item) for key, item in value.items()}
-    if isinstance(value, list | tuple):
-        return [_jsonable(item) for item in value]
-    if isinstance(value, float) and not np.isfinite(value):
-        return None
-    return value
-
-
-def report_path(path: str | Path | None, name: str) -> Path | None:
-    """``path`` itself, or ``path / name`` when ``path`` is a folder (an existing one, or a path ending in /)."""
-    if path is None:
-        return None
-    folder = Path(path).is_dir() or str(path).endswith(("/", os.sep))
-    return Path(path) / name if folder else Path(path)
-
-
 def run_probe(
     run_folder: str | Path,
     episodes: int = DEFAULT_EPISODES,
@@ -481,7 +412,7 @@ def run_probe(
     out, json_path = report_path(out, "probe.txt"), report_path(json_path, "probe.json")
     report = probe(run_folder, episodes, steps, seed, device, branch_states, continuations)
     text = format_report(report)
-    for path, content in ((out, text + "\n"), (json_path, json.dumps(_jsonable(report), indent=2) + "\n")):
+    for path, content in ((out, text + "\n"), (json_path, json.dumps(jsonable(report), indent=2) + "\n")):
         if path is not None:
             Path(path).parent.mkdir(parents=True, exist_ok=True)
             Path(path).write_text(content)
