@@ -3,12 +3,21 @@ The task registry: ``TASKS`` maps each name to a factory of its PettingZoo ``Par
 
 Butterfly envs are built with ``render_mode="rgb_array"``: PettingZoo 1.27-1.28 only redraws the screen their
 observations are cut from when a render mode is set.
+
+The registry builds each ``ParallelEnv`` as PettingZoo's ``parallel_env`` does (``aec_to_parallel`` of the AEC env)
+with one difference: PettingZoo's converter calls ``last()`` before each agent's step and drops the observation it
+renders, so every agent's frame was cut from the screen twice per step. ``LastWithoutObservation`` skips the
+dropped one; the observations, rewards and ends are the same (``tests/test_tasks.py``), and ``make_vec_env``'s
+pipeline steps 1.29x (pistonball_5) and 1.24x (cooperative pong) as many agents per second
+(``benchmarks/env_step.py``).
 """
 
 from collections.abc import Callable
 from typing import Any
 
-from pettingzoo.utils.env import ParallelEnv
+from pettingzoo.utils.conversions import aec_to_parallel
+from pettingzoo.utils.env import AECEnv, ParallelEnv
+from pettingzoo.utils.wrappers import BaseWrapper
 
 ParallelEnvFactory = Callable[..., ParallelEnv]
 
@@ -18,6 +27,23 @@ ParallelEnvFactory = Callable[..., ParallelEnv]
 PIXEL_RENDER_MODE = "rgb_array"
 
 
+class LastWithoutObservation(BaseWrapper):
+    """
+    An AEC env whose ``last()`` leaves the observation out (``None``), for ``aec_to_parallel`` only.
+
+    The converter reads ``last()`` before stepping each agent and discards its observation; the observations it
+    returns come from ``observe`` after the whole team has stepped, so the frame ``last()`` cut was never read.
+    """
+
+    def last(self, observe: bool = True) -> tuple[Any, float, bool, bool, dict[str, Any]]:
+        return self.env.last(observe=False)
+
+
+def parallel_from_aec(env: AECEnv) -> ParallelEnv:
+    """PettingZoo's ``aec_to_parallel(env)`` without the observation it renders and drops at each agent's step."""
+    return aec_to_parallel(LastWithoutObservation(env))
+
+
 def _pistonball(n_pistons: int) -> ParallelEnvFactory:
     def factory(continuous: bool = False, **kwargs: Any) -> ParallelEnv:
         from pettingzoo.butterfly import pistonball_v6
@@ -25,7 +51,7 @@ def _pistonball(n_pistons: int) -> ParallelEnvFactory:
         # The paper's setting: discrete actions by default and 125 cycles.
         kwargs.setdefault("max_cycles", 125)
         kwargs.setdefault("render_mode", PIXEL_RENDER_MODE)
-        return pistonball_v6.parallel_env(n_pistons=n_pistons, continuous=continuous, **kwargs)
+        return parallel_from_aec(pistonball_v6.env(n_pistons=n_pistons, continuous=continuous, **kwargs))
 
     return factory
 
@@ -35,7 +61,7 @@ def _cooperative_pong(continuous: bool = False, **kwargs: Any) -> ParallelEnv:
 
     _no_continuous("cooperative_pong", continuous)
     kwargs.setdefault("render_mode", PIXEL_RENDER_MODE)
-    return cooperative_pong_v6.parallel_env(**kwargs)
+    return parallel_from_aec(cooperative_pong_v6.env(**kwargs))
 
 
 def _pursuit(continuous: bool = False, **kwargs: Any) -> ParallelEnv:
@@ -49,7 +75,7 @@ def _pursuit(continuous: bool = False, **kwargs: Any) -> ParallelEnv:
         from pettingzoo.sisl import pursuit_v6 as pursuit
     except ImportError:
         from pettingzoo.sisl import pursuit_v5 as pursuit  # type: ignore[no-redef]
-    return pursuit.parallel_env(**kwargs)
+    return parallel_from_aec(pursuit.env(**kwargs))
 
 
 def _no_continuous(task: str, continuous: bool) -> None:
