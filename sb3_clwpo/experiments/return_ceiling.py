@@ -12,7 +12,8 @@ drawn state once per continuation by resetting with the trunk's seed and replayi
 are deterministic given the seed and the actions; the rebuilt observation is checked against the trunk's); takes
 the trunk's action ``a_t`` there; and lets the policy go on from the trunk's recurrent state with its own sampling,
 until the episode ends or ``gamma^k`` falls below ``TAIL``. The continuations step in lockstep, one batched
-``predict`` per step. The trunk's own return is one more sample, so each state has ``continuations + 1`` returns.
+``predict`` per step. The trunk's own return is one more sample, so each state has ``continuations + 1`` returns
+(it is not cut at ``TAIL``: the two differ by less than ``TAIL`` times the largest return, far below their noise).
 
 With ``K`` states and ``M`` returns each, per agent (a one-way analysis of variance):
 
@@ -67,13 +68,12 @@ def ceiling_stats(returns: np.ndarray, q: np.ndarray) -> dict[str, np.ndarray]:
     between = np.maximum(mean.var(axis=0, ddof=1) - within / m, 0.0)
     q_var = q.var(axis=0, ddof=1)
     cov = ((q - q.mean(axis=0)) * (mean - mean.mean(axis=0))).sum(axis=0) / (k - 1)
-    samples = returns.reshape(k * m, -1)
-    repeated = np.repeat(q, m, axis=0)
-    q_corr = ((repeated - repeated.mean(0)) * (samples - samples.mean(0))).mean(0) / (repeated.std(0) * samples.std(0))
+    samples, repeated = returns.reshape(k * m, -1), np.repeat(q, m, axis=0)
     with np.errstate(divide="ignore", invalid="ignore"):
         return {
             "ceiling": np.sqrt(between / (between + within)),
-            "q_corr": q_corr,
+            "q_corr": ((repeated - repeated.mean(0)) * (samples - samples.mean(0))).mean(0)
+            / (repeated.std(0) * samples.std(0)),
             "q_mu_corr": cov / np.sqrt(q_var * between),
             "mu_std": np.sqrt(between),
             "noise_std": np.sqrt(within),
