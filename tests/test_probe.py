@@ -128,8 +128,11 @@ def test_episode_intervals_resample_whole_episodes() -> None:
     up = np.arange(3.0)[:, None]
     bounds = episode_intervals([up, up], [up, up[::-1]], seed=0, draws=4_000)
     np.testing.assert_allclose(bounds, [[-1.0, 1.0]], atol=1e-9)
-    # A constant return has no correlation in any draw.
+    # A constant return has no correlation in any draw; the other agent keeps its interval.
     assert np.isnan(episode_intervals([up, up], [np.ones((3, 1))] * 2, seed=0, draws=10)).all()
+    mixed = episode_intervals([np.hstack([up, up])] * 2, [np.hstack([up, np.ones((3, 1))])] * 2, seed=0, draws=10)
+    assert np.isnan(mixed[1]).all()
+    np.testing.assert_allclose(mixed[0], [1.0, 1.0], rtol=1e-9)
 
 
 def test_masac_report_from_the_command_line(masac_pistonball: Path, tmp_path: Path, capsys: pytest.CaptureFixture) -> None:

@@ -245,9 +245,11 @@ def episode_intervals(a: Sequence[np.ndarray], b: Sequence[np.ndarray], seed: in
     with np.errstate(divide="ignore", invalid="ignore"):
         corr = (sab / m - sa * sb / m**2) / np.sqrt((saa / m - (sa / m) ** 2) * (sbb / m - (sb / m) ** 2))
     corr[~np.isfinite(corr)] = np.nan
-    if np.isnan(corr).all(axis=0).any():
-        return np.full((corr.shape[1], 2), np.nan)
-    return np.nanquantile(corr, [(1.0 - INTERVAL) / 2, (1.0 + INTERVAL) / 2], axis=0).T
+    bounds = np.full((corr.shape[1], 2), np.nan)
+    defined = ~np.isnan(corr).all(axis=0)  # an agent whose every draw is undefined keeps nan, the others their bounds
+    if defined.any():
+        bounds[defined] = np.nanquantile(corr[:, defined], [(1.0 - INTERVAL) / 2, (1.0 + INTERVAL) / 2], axis=0).T
+    return bounds
 
 
 def _spread(name: str, x: np.ndarray) -> dict[str, float]:

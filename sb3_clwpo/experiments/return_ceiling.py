@@ -192,8 +192,9 @@ def return_ceiling(
     finally:
         for env in envs:
             env.close()
-    q = {j: q_of(ep) for j, (_, ep) in enumerate(trunks) if any(j == point[0] for point in points)}
-    own = {j: discounted_returns(ep.rewards, gamma) for j, (_, ep) in enumerate(trunks)}
+    used = {j for j, _ in points}  # only the trunks with drawn states need Q and their own returns
+    q = {j: q_of(trunks[j][1]) for j in used}
+    own = {j: discounted_returns(trunks[j][1].rewards, gamma) for j in used}
     continued = np.concatenate(parts).reshape(states, continuations, -1)
     trunk_returns = np.stack([own[j][t] for j, t in points])[:, None]
     return Branches(
