@@ -64,20 +64,25 @@ def positive_int(text: str) -> int:
 
 
 def _train(args: argparse.Namespace) -> int:
+    from sb3_clwpo.experiments.stop_request import RunStopped, exit_by_signal
     from sb3_clwpo.experiments.train import train
 
-    train(
-        args.algo,
-        args.task,
-        seed=args.seed,
-        episodes=args.episodes,
-        hyperparams=args.hyperparams,
-        log_folder=args.log_folder,
-        progress_bar=args.progress_bar,
-        overwrite=args.overwrite,
-        verbose=args.verbose,
-        checkpoint_minutes=args.checkpoint_minutes,
-    )
+    try:
+        train(
+            args.algo,
+            args.task,
+            seed=args.seed,
+            episodes=args.episodes,
+            hyperparams=args.hyperparams,
+            log_folder=args.log_folder,
+            progress_bar=args.progress_bar,
+            overwrite=args.overwrite,
+            verbose=args.verbose,
+            checkpoint_minutes=args.checkpoint_minutes,
+        )
+    except RunStopped as stopped:
+        print(stopped, file=sys.stderr)
+        exit_by_signal(stopped.signum)
     return 0
 
 
@@ -188,7 +193,10 @@ def make_parser() -> argparse.ArgumentParser:
         "--checkpoint-minutes",
         type=float,
         default=15.0,
-        help="checkpoint the run every this many minutes of training, so that a cut-off run resumes (0: never)",
+        help=(
+            "checkpoint the run every this many minutes of training, so that a cut-off run resumes (0: never); "
+            "Ctrl-C or SIGTERM then checkpoints at the next env step and stops there"
+        ),
     )
     train.set_defaults(handler=_train)
 

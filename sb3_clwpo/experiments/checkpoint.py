@@ -2,12 +2,13 @@
 Checkpoints of a run in progress, so that ``train`` resumes a run that was cut off instead of starting it again.
 
 A run of 1K cooperative-pong episodes can outlast the machine it started on (a CPU session, a preempted cluster
-node). ``RunCheckpoint`` writes ``<run>/checkpoint/`` at the first team-episode end after every
-``every_seconds`` of training: the model (SB3's ``save``), its replay buffer (SB3's ``save_replay_buffer``, for
-off-policy algorithms, through gzip), a copy of the logger's ``progress.csv`` (and of its parts from earlier
-resumes) and ``state.yml`` with the episode count, timesteps, elapsed wall-clock and the evaluations so far. Each
-checkpoint is written beside the last one and swapped in by renames, the previous one deleted last, and
-``state.yml`` is written last: a checkpoint without it is not one. ``train`` reads it back with ``load_checkpoint``.
+node). ``RunCheckpoint`` writes ``<run>/checkpoint/`` at the first team-episode end after every ``every_seconds`` of
+training (and at once when SIGINT or SIGTERM asks the run to stop, ``stop_request``): the model (SB3's ``save``),
+its replay buffer (SB3's ``save_replay_buffer``, for off-policy algorithms, through gzip), a copy of the logger's
+``progress.csv`` (and of its parts from earlier resumes) and ``state.yml`` with the episode count, timesteps,
+elapsed wall-clock and the evaluations so far. Each checkpoint is written beside the last one and swapped in by
+renames, the previous one deleted last, and ``state.yml`` is written last: a checkpoint without it is not one.
+``train`` reads it back with ``load_checkpoint``.
 
 A checkpoint is self-contained, so a run resumes on another machine from a copy of its run folder: the replay buffer
 is gzipped because pixel buffers are mostly empty or repeated frames (cooperative pong's 50K-step buffer: 821 MB as a
@@ -72,7 +73,8 @@ def resumed_seed(seed: int, resumes: int) -> int:
 
 class RunCheckpoint(BaseCallback):
     """
-    Write the run's checkpoint at the first team-episode end after every ``every_seconds`` of training.
+    Write the run's checkpoint at the first team-episode end after every ``every_seconds`` of training, and at the
+    first env step after ``stop_signal`` is set (``stop_request.checkpoint_on_stop_signals``), where training stops.
 
     :param run_dir: The run folder (the checkpoint goes in its ``checkpoint/``)
     :param counter: The callback that logs episodes (``n_episodes`` and its ``clock``)
@@ -91,6 +93,7 @@ class RunCheckpoint(BaseCallback):
         self.every_seconds, self.resumes = every_seconds, resumes
         self._last = 0.0
         self._last_episodes = 0
+        self.stop_signal: int | None = None
 
     def _on_training_start(self) -> None:
         self._last, self._last_episodes = time.time(), self.counter.n_episodes
@@ -99,8 +102,12 @@ class RunCheckpoint(BaseCallback):
         # Only at an episode end, so that the episode log and the checkpoint agree on what has been logged; not at
         # the last one, where training stops and the checkpoint would be deleted unread.
         episodes, wanted = self.counter.n_episodes, self.counter.max_episodes
-        new_episode = episodes > self._last_episodes and (wanted is None or episodes < wanted)
-        if new_episode and time.time() - self._last >= self.every_seconds:
+        unfinished = wanted is None or episodes < wanted
+        if self.stop_signal is not None and unfinished:
+            # Any step will do: the env copies restart their episodes on resume, whether or not one just ended.
+            self.save()
+            return False
+        if unfinished and episodes > self._last_episodes and time.time() - self._last >= self.every_seconds:
             self.save()
         return True
 

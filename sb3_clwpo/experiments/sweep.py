@@ -83,8 +83,10 @@ class LocalBackend:
     """
     Run jobs as ``train`` subprocesses on this machine, ``max_parallel`` at a time, in order.
 
-    A ``KeyboardInterrupt`` stops the running jobs (their folders stay without ``done``, so the next
-    sweep restarts them) and is raised again.
+    A ``KeyboardInterrupt`` (Ctrl-C) stops the running jobs and is raised again: each is sent SIGTERM, writes its
+    checkpoint at its next env step and stops there (its folder stays without ``done``, so the next sweep resumes
+    it); a second Ctrl-C while they do stops them at once. The jobs run in sessions of their own, so that a
+    terminal's Ctrl-C reaches them only through the sweep, once.
 
     :param max_parallel: Jobs running at once
     :param env: Environment variables set for the jobs, over this process's (e.g. ``OMP_NUM_THREADS``)
@@ -110,7 +112,8 @@ class LocalBackend:
                         f"[sweep] {len(results) + len(running) + 1}/{len(jobs)}: {shlex.join(job.command(log_folder))}",
                         flush=True,
                     )
-                    running.append((job, subprocess.Popen(job.command(log_folder), env=self.env), time.time()))
+                    process = subprocess.Popen(job.command(log_folder), env=self.env, start_new_session=True)
+                    running.append((job, process, time.time()))
                 for entry in list(running):
                     job, process, start = entry
                     # One job at a time: wait for it; several: poll them all.
@@ -121,12 +124,25 @@ class LocalBackend:
                 if running:
                     time.sleep(self.poll_seconds)
         except KeyboardInterrupt:
-            for _, process, _ in running:
-                process.terminate()
-            for _, process, _ in running:
-                process.wait()
+            print("[sweep] interrupted: the running jobs checkpoint and stop (Ctrl-C again: at once).")
+            _stop(running)
             raise
         return results
+
+
+def _stop(running: Sequence[tuple[Job, subprocess.Popen, float]]) -> None:
+    """Ask each running ``train`` to stop (SIGTERM) and wait; at a second Ctrl-C, ask again, which stops them at once."""
+    for _, process, _ in running:
+        process.terminate()
+    try:
+        for _, process, _ in running:
+            process.wait()
+    except KeyboardInterrupt:
+        for _, process, _ in running:
+            if process.poll() is None:
+                process.terminate()
+        for _, process, _ in running:
+            process.wait()
 
 
 BACKENDS = ("local", "ray")

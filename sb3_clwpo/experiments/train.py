@@ -4,7 +4,9 @@
 The run folder and its files are described in ``sb3_clwpo.experiments.runs``. A run whose folder has a
 ``done`` marker is not run again (unless ``overwrite``). A folder without it is a run that was cut off: it
 resumes from its last checkpoint (``sb3_clwpo.experiments.checkpoint``, written every ``checkpoint_minutes``
-of training) when it has one for the same configuration, and is deleted and started again otherwise.
+of training) when it has one for the same configuration, and is deleted and started again otherwise. SIGINT
+(Ctrl-C) or SIGTERM while it trains writes the checkpoint at the next env step and stops there
+(``sb3_clwpo.experiments.stop_request``; ``train`` then raises ``RunStopped``).
 
 Training stops after ``episodes`` team episodes (with several env copies, copies finishing on the same
 step can add a few more); the timestep budget given to ``learn`` is never reached.
@@ -40,6 +42,7 @@ from sb3_clwpo.experiments.config import parse_overrides, resolve_hyperparams, s
 from sb3_clwpo.experiments.parameter_sharing import SharedPolicyEpisodeLogger, make_parameter_sharing_env
 from sb3_clwpo.experiments.progress import EpisodeProgressBar
 from sb3_clwpo.experiments.registry import AlgoSpec, get_spec
+from sb3_clwpo.experiments.stop_request import RunStopped, checkpoint_on_stop_signals
 
 # ``learn`` needs a timestep budget; the episode callback ends training long before this one.
 UNREACHABLE_TIMESTEPS = 10**12
@@ -159,6 +162,8 @@ def train(
     :param checkpoint_minutes: Write the run's checkpoint every this many minutes of training, so that a run cut off
         resumes from it (0: no checkpoints; a cut-off run then starts again)
     :return: The run folder
+    :raises RunStopped: When SIGINT or SIGTERM stopped training, after writing the checkpoint
+        (training resumes from it when ``train`` runs again)
     """
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}.")
@@ -241,15 +246,19 @@ def train(
         if state is not None:
             checkpoint.restore_evaluations(eval_callback, state)
         callbacks.append(eval_callback)
+        run_checkpoint = None
         if checkpoint_minutes > 0:
-            callbacks.append(checkpoint.RunCheckpoint(path, counter, eval_callback, 60.0 * checkpoint_minutes, resumes))
+            run_checkpoint = checkpoint.RunCheckpoint(path, counter, eval_callback, 60.0 * checkpoint_minutes, resumes)
+            callbacks.append(run_checkpoint)
         if sys.stderr.isatty() if progress_bar is None else progress_bar:
             callbacks.append(EpisodeProgressBar(counter, episodes, description=f"{algo} {task} seed {seed}"))
-        with warnings.catch_warnings():
+        with checkpoint_on_stop_signals(run_checkpoint), warnings.catch_warnings():
             # SB3 warns when the training and evaluation envs differ in type, which the parameter-sharing
             # reference does by design (SuperSuit's vec env vs MultiAgentVecEnv, same observations).
             warnings.filterwarnings("ignore", message="Training and eval env are not of the same type")
             model.learn(UNREACHABLE_TIMESTEPS, callback=CallbackList(callbacks), reset_num_timesteps=state is None)
+        if run_checkpoint is not None and run_checkpoint.stop_signal is not None and counter.n_episodes < episodes:
+            raise RunStopped(path, run_checkpoint.stop_signal, counter.n_episodes)
         if counter.n_episodes < episodes:
             raise RuntimeError(
                 f"Training ended after {counter.n_episodes} of {episodes} episodes; the run is not marked done."
