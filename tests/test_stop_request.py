@@ -37,7 +37,7 @@ def test_first_signal_asks_second_one_stops_and_handlers_come_back() -> None:
 
 
 @pytest.mark.parametrize("algo", ["clwpo", "ppo"])
-def test_stopped_run_checkpoints_at_the_next_episode_end_and_resumes(
+def test_stopped_run_checkpoints_at_the_next_env_step_and_resumes(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch, algo: str
 ) -> None:
     on_step = checkpoint.RunCheckpoint._on_step
