@@ -80,7 +80,8 @@ def test_auto_precision_needs_native_bf16(
     turns it on only where it is native; ``True`` runs it wherever it runs at all."""
     monkeypatch.setattr(th.cpu, "_is_avx512_bf16_supported", lambda: avx512_bf16)
     monkeypatch.setattr(th.cpu, "_is_amx_tile_supported", lambda: amx)
-    monkeypatch.setattr(th.backends.mkldnn, "is_available", lambda: emulated)
+    # What oneDNN reports, patched as a whole: on an AVX2-only CPU it runs no bf16, whatever mkldnn.is_available says.
+    monkeypatch.setattr(precision, "_cpu_bf16_runs", lambda: emulated)
     cpu = th.device("cpu")
     assert precision.resolve_mixed_precision("auto", cpu) is auto
     assert precision.resolve_mixed_precision(False, cpu) is False

@@ -13,12 +13,17 @@ def _cpu_bf16_native() -> bool:
     return any(check is not None and bool(check()) for check in checks)
 
 
+def _cpu_bf16_runs() -> bool:
+    """Whether oneDNN runs bf16 on this CPU at all: natively, or emulated on AVX512 CPUs (not on AVX2-only ones)."""
+    return bool(th.backends.mkldnn.is_available() and th.ops.mkldnn._is_mkldnn_bf16_supported())
+
+
 def bf16_runs(device: th.device) -> bool:
     """Whether bf16 autocast runs on ``device`` at all (on CPU, natively or emulated by oneDNN)."""
     if device.type == "cuda":
         return th.cuda.is_bf16_supported()
     if device.type == "cpu":
-        return bool(th.backends.mkldnn.is_available() and th.ops.mkldnn._is_mkldnn_bf16_supported())
+        return _cpu_bf16_runs()
     return False
 
 
