@@ -15,7 +15,8 @@
 # Measured at 1000 episodes (seed 0, benchmarks/results/cpu): MASAC 2150 s, CLWPO 972 s, PPO 305 s on
 # pistonball_5; CLWPO 1396 s on cooperative_pong (bf16), 2779 s in fp32 (AVX2-only EPYC) at one update per four
 # env steps. At pong's current setting (one update per env step, hyperparams/clwpo.yml) its 300-episode screen took
-# 2409 s in fp32, so 1000 episodes take about 3.7 hours there: `train` checkpoints every 15 minutes and a cut-off run
+# 2409 s in fp32, so 1000 episodes were expected to take about 3.7 hours; its three runs took 13696-18862 s (3.8-5.2 h
+# with pauses; its policies' episodes grow to 900 steps): `train` checkpoints every 15 minutes and a cut-off run
 # resumes. MAPPO (hyperparams/mappo.yml's PPO-style epochs) took 400-516 s per 1000 pistonball_5 episodes in fp32,
 # 797-820 s per 1000 cooperative_pong episodes.
 # MAMBA at the reference's sizes (40 windows of 50 steps, imagination from all 2000 of their states) takes 127 s
