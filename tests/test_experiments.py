@@ -515,3 +515,23 @@ def test_module_entry_point_help() -> None:
         [sys.executable, "-m", "sb3_clwpo.experiments", "--help"], capture_output=True, text=True, check=True, timeout=60
     )
     assert all(command in result.stdout for command in ("train", "sweep", "table", "plot"))
+
+
+def test_second_resume_from_the_same_checkpoint_keeps_the_rows_set_aside(tmp_path: Path) -> None:
+    """A resume that stopped before its first checkpoint must not cost the rows the previous resume set aside."""
+
+    def write(path: Path, timesteps: Sequence[int]) -> None:
+        pd.DataFrame({"time/total_timesteps": timesteps, "train/loss": [t / 10 for t in timesteps]}).to_csv(path, index=False)
+
+    tb = tmp_path / "tb"
+    tb.mkdir()
+    write(checkpoint.progress_part(tb, 0), [100, 200])  # the first run, up to the first checkpoint (300 steps)
+    write(tb / "progress.csv", [400, 500, 600])  # the first resume, checkpointed at 500, cut at 600
+    checkpoint.set_aside_progress(tb, 1, 500)  # the second resume...
+    write(tb / "progress.csv", [550])  # ...is cut before it writes a checkpoint
+    checkpoint.set_aside_progress(tb, 1, 500)  # the third resume, from the same checkpoint
+    write(tb / "progress.csv", [600, 700])
+    checkpoint.merge_progress(tb)
+    merged = pd.read_csv(tb / "progress.csv")
+    assert list(merged["time/total_timesteps"]) == [100, 200, 400, 500, 600, 700]
+    assert list(tb.glob("progress.part*.csv")) == []
