@@ -242,18 +242,15 @@ def set_aside_progress(tb_dir: Path, resumes: int, timesteps: int) -> None:
     current, part = Path(tb_dir) / "progress.csv", progress_part(tb_dir, resumes)
     if not current.exists():
         return
+    if part.exists():
+        # A second resume from the same checkpoint (the first one stopped before writing another): the part set
+        # aside then already holds the rows up to the checkpoint, and the current file only that attempt's later ones.
+        current.unlink()
+        return
     with open(current, newline="") as file:
         reader = csv.DictReader(file)
         rows, fields = list(reader), list(reader.fieldnames or [])
     kept = [row for row in rows if not row.get("time/total_timesteps") or float(row["time/total_timesteps"]) <= timesteps]
-    if part.exists():
-        # A second resume from the same checkpoint (the first one stopped before writing another): the part set
-        # aside then holds the rows up to the checkpoint, and the current file only the failed attempt's.
-        with open(part, newline="") as file:
-            reader = csv.DictReader(file)
-            earlier = list(reader)
-            fields = list(dict.fromkeys([*(reader.fieldnames or []), *fields]))
-        kept = earlier + [row for row in kept if row not in earlier]
     with open(part, "w", newline="") as file:
         writer = csv.DictWriter(file, fieldnames=fields)
         writer.writeheader()
