@@ -160,6 +160,21 @@ def test_world_model_loss_terms(trained: MAMBA) -> None:
     th.testing.assert_close(scaled.total, loss.total - 0.5 * kl)
 
 
+def test_reward_loss_is_half_squared_error_so_it_fits_the_mean(trained: MAMBA, monkeypatch: pytest.MonkeyPatch) -> None:
+    # Pistonball's per-step rewards: mostly the -0.1 time penalty, with bursts far outside [-1, 1]. A Huber head fits
+    # their median (-0.1: nothing to imagine); the half squared error fits their mean.
+    world_model = trained.policy.world_model
+    data = trained.replay_buffer.sample(2, seq_len=3)
+    rewards = th.full_like(data.rewards, -0.1)
+    rewards[:, 2, 0] = 8.0
+    data = data._replace(rewards=rewards, is_first=th.zeros_like(data.is_first), active=th.ones_like(data.active))
+    posterior, _ = trained.world_model_loss(data)
+    rows = 2 * 2 * trained.n_agents  # (B, T - 1, n) transitions, two of them with reward 8
+    for prediction, expected in ((0.0, (2 * 8.0**2 + (rows - 2) * 0.1**2) / 2 / rows), (-0.1, 2 * 8.1**2 / 2 / rows)):
+        monkeypatch.setattr(world_model, "predict_reward", lambda features, c=prediction: th.full(features.shape[:-1], c))
+        assert world_model_loss(world_model, posterior, data).reward.item() == pytest.approx(expected, rel=1e-5)
+
+
 def test_attention_mixes_agents(trained: MAMBA) -> None:
     world_model, n = trained.policy.world_model, trained.n_agents
     world_model.eval()

@@ -7,8 +7,11 @@ and the flags of ``o_t``), averaged over agents:
 - reconstruction: Huber (smooth L1) error of the decoded frames ``p(o^i_t | h^i_t, z^i_t)`` in ``[0, 1]`` pixel
   units, summed over pixels (for pixels in ``[0, 1]`` it is half the squared error, a unit-variance Gaussian), for
   the agents still in the episode;
-- reward: Huber error of ``r^i_t`` from ``[h^i_t, z^i_{t-1}]``, on rows whose predecessor is in the same episode
-  (for the agents that acted there);
+- reward: half squared error of ``r^i_t`` from ``[h^i_t, z^i_{t-1}]`` (a unit-variance Gaussian, as DreamerV2), on
+  rows whose predecessor is in the same episode (for the agents that acted there). The reference uses a Huber error,
+  which for errors above 1 fits the median: on pistonball 46% of the per-step rewards lie outside [-1, 1] (from -12
+  to 14, mean 0.24) and the median is the time penalty -0.1, so the Huber head predicted -0.1 everywhere, imagination
+  had no reward to learn from and MAMBA's first cpu run did not learn (docs/experiments.md);
 - continuation: Bernoulli log-likelihood of ``1 - terminated_t`` from the same features and rows;
 - kl: the balanced KL of the discrete latents (``latent.balanced_categorical_kl``), every row.
 """
@@ -61,7 +64,7 @@ def world_model_loss(
     transition_features = world_model.reward_features(posterior.hidden[:, 1:], posterior.latent[:, :-1])
     # ... and for the agents that acted at t (not those that had left the episode).
     valid = (1.0 - data.is_first[:, 1:]).unsqueeze(-1) * data.active[:, :-1]  # (B, T - 1, n)
-    reward_error = F.smooth_l1_loss(world_model.predict_reward(transition_features), data.rewards[:, 1:], reduction="none")
+    reward_error = 0.5 * (world_model.predict_reward(transition_features).float() - data.rewards[:, 1:]).square()
     reward = masked_mean(reward_error, valid)
     continues = (1.0 - data.terminated[:, 1:]).unsqueeze(-1).expand(-1, -1, world_model.n_agents)
     continuation_error = F.binary_cross_entropy_with_logits(

@@ -12,3 +12,8 @@ screen() {
 }
 # 1: DreamerV2's free nats against the KL's collapse, and 10x the entropy bonus against the policy's.
 screen 1_free_nats_entropy free_nats:1.0 ent_coef:0.01
+# 2: the reward head's half squared error in place of the reference's Huber error (a code change at the commit after
+# 892b686: the Huber head fitted the median per-step reward, the -0.1 time penalty, so imagination had no reward).
+screen 2_mse_reward
+# 3: screen 2's reward loss with DreamerV2's free nats (screen 2's KL still fell to 0.002 by episode 250).
+screen 3_mse_reward_free_nats free_nats:1.0
