@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # MAMBA screens on pistonball_5 seed 0 at 300 episodes, at the cpu protocol's sizes (its MAMBA group's hyperparams),
-# against the first 300 episodes of benchmarks/results/cpu/mamba/pistonball_5/seed_0 (no learning: posterior
-# collapse and entropy collapse). One training at a time; run from the repository root.
+# against the first 300 episodes of MAMBA's first cpu run (Huber reward head; no learning: posterior collapse and
+# entropy collapse), benchmarks/results/archive/cpu_mamba_huber_reward/mamba/pistonball_5/seed_0.
+# One training at a time; run from the repository root.
 set -euo pipefail
 CPU_SIZES=(batch_size:8 seq_len:20 imagination_batch_size:64 'train_freq:[2, "episode"]')
 screen() {
