@@ -115,9 +115,6 @@ def test_advantage_normalizations() -> None:
     th.testing.assert_close(model.advantages(imagined), (raw - raw.mean()) / (raw.std() + 1e-4))
     model.advantage_normalization = "none"
     th.testing.assert_close(model.advantages(imagined), raw)
-    model.advantage_normalization = "percentile"
-    scale = float(th.quantile(returns.flatten(), 0.95) - th.quantile(returns.flatten(), 0.05))
-    th.testing.assert_close(model.advantages(imagined), raw / scale)
 
 
 # --- modules, attention and gradients --------------------------------------------------------------------------
@@ -319,7 +316,7 @@ def test_bad_inputs_name_the_argument_and_the_fix(trained: MAMBA) -> None:
         ({"kl_balance": 1.2}, "kl_balance"),
         ({"free_nats": -1.0}, "free_nats"),
         ({"lam": 2.0}, "lam must be"),
-        ({"advantage_normalization": "rank"}, "advantage_normalization must be one of std, percentile, none"),
+        ({"advantage_normalization": "rank"}, "advantage_normalization must be one of std, none"),
         ({"policy_kwargs": {"world_model_lr": 1e-3}}, r"world_model_learning_rate=\.\.\. to MAMBA itself"),
         ({"policy_kwargs": {**TINY_MAMBA_POLICY, "attention_heads": 3}}, "attention_heads=3 must divide"),
         ({"seq_len": 17}, "longer than an episode"),

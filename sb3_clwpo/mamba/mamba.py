@@ -9,7 +9,6 @@ from stable_baselines3.common.noise import ActionNoise
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, Schedule
 
-from sb3_clwpo.clwpo.return_normalization import ReturnNormalizer
 from sb3_clwpo.common.env_checker import multi_agent_layout
 from sb3_clwpo.common.multi_agent import check_finite, check_number
 from sb3_clwpo.common.off_policy import MultiAgentOffPolicyAlgorithm
@@ -19,7 +18,7 @@ from sb3_clwpo.mamba.policies import CnnPolicy, MAMBAPolicy, MlpPolicy, check_di
 from sb3_clwpo.mamba.world_model import Posterior, RSSMState
 from sb3_clwpo.mamba.world_model_loss import WorldModelLoss, world_model_loss
 
-ADVANTAGE_NORMALIZATIONS = ("std", "percentile", "none")
+ADVANTAGE_NORMALIZATIONS = ("std", "none")
 
 
 def _check_range(name: str, value: Any, low: float, high: float, hint: str) -> None:
@@ -89,9 +88,8 @@ class MAMBA(MultiAgentOffPolicyAlgorithm):
     :param clip_range: PPO's clip ``eps``
     :param ent_coef: Initial weight of the entropy bonus (``ENTROPY``)
     :param ent_coef_decay: Factor applied to ``ent_coef`` after every actor step (``ENTROPY_ANNEALING``)
-    :param advantage_normalization: ``"std"`` (mean 0, std 1 per update, the reference on SMAC), ``"percentile"``
-        (divide by the 5th-95th percentile range of the returns, DreamerV3's ``ReturnNormalizer``) or ``"none"``
-        (the reference on Flatland)
+    :param advantage_normalization: ``"std"`` (mean 0, std 1 per update, the reference on SMAC) or ``"none"`` (the
+        reference on Flatland)
     :param imagination_batch_size: Number of posterior states (of the ``B * T`` in a batch) imagination starts
         from, drawn at random each update; None: all of them (the reference)
     :param kl_scale: Weight of the KL term of the world-model loss
@@ -210,9 +208,6 @@ class MAMBA(MultiAgentOffPolicyAlgorithm):
     def _setup_model(self) -> None:
         super()._setup_model()
         self._create_aliases()
-        # On load, SB3 restores the saved normaliser into __dict__ before calling _setup_model: keep it.
-        if not isinstance(getattr(self, "return_normalizer", None), ReturnNormalizer):
-            self.return_normalizer = ReturnNormalizer()
 
     def _create_aliases(self) -> None:
         # MAMBA has no target critic: imagination reads the critic as it is before the PPO epochs, as the reference.
@@ -293,8 +288,6 @@ class MAMBA(MultiAgentOffPolicyAlgorithm):
         if self.advantage_normalization == "std":
             counted = advantages[imagined.mask > 0]
             return (advantages - counted.mean()) / (counted.std() + 1e-4)
-        if self.advantage_normalization == "percentile":
-            return advantages / self.return_normalizer.update(imagined.returns, imagined.mask)
         return advantages
 
     def _update(self, data: MultiAgentSequenceSamples) -> dict[str, float]:
@@ -332,7 +325,6 @@ class MAMBA(MultiAgentOffPolicyAlgorithm):
                 "train/imagined_return": float(imagined.returns.mean()),
                 "train/imagined_reward": float(imagined.rewards.mean()),
                 "train/value": float(imagined.values.mean()),
-                "train/return_scale": self.return_normalizer.scale,
             }
         )
         return logs

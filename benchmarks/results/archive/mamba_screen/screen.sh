@@ -24,6 +24,7 @@ screen 3_mse_reward_free_nats free_nats:1.0
 # reward stayed positive. Against that collapse, 400 episodes each:
 # 4: advantages divided by the returns' 5th-95th percentile range (DreamerV3) instead of standardised per update,
 # which blows noise up to unit scale when the imagined returns barely differ.
-EPISODES=400 screen 4_mse_percentile_advantages advantage_normalization:percentile
+EPISODES=400 screen 4_mse_percentile_advantages advantage_normalization:percentile  # cut at episode 251; the option
+# was removed after it (its entropy fell faster: 0.15 nats by update 62)
 # 5: 10x the entropy bonus.
 EPISODES=400 screen 5_mse_entropy ent_coef:0.01
