@@ -27,4 +27,4 @@ screen 3_mse_reward_free_nats free_nats:1.0
 EPISODES=400 screen 4_mse_percentile_advantages advantage_normalization:percentile  # cut at episode 251; the option
 # was removed after it (its entropy fell faster: 0.15 nats by update 62)
 # 5: 10x the entropy bonus.
-EPISODES=400 screen 5_mse_entropy ent_coef:0.01
+EPISODES=400 screen 5_mse_entropy ent_coef:0.01  # cut at episode 309
