@@ -66,7 +66,8 @@ class MAMBA(MultiAgentOffPolicyAlgorithm):
     it learned this package's two-agent test task less well: 5.45 against 7.5+ of 10); the package's CNN encoder and
     deconvolution decoder replace the reference's vector MLPs (pixels);
     the reward head's loss is a half squared error (DreamerV2's unit-variance Gaussian), not the reference's Huber
-    error, which fits the median reward: pistonball's per-step rewards range from -12 to 14 around a median of -0.1
+    error, which fits the median reward: pistonball's per-step rewards have 1st / 99th percentiles of -12 / 14 around a
+    median of -0.1
     (``world_model_loss.py``); the reference's auxiliary action-prediction ("info") loss and SMAC's available-action
     head are not included;
     PPO trains on all ``horizon`` imagined steps (the reference drops its last one); agents that have left an
