@@ -11,6 +11,8 @@ same run. Steps are agent-steps (SB3's ``num_timesteps``) for every algorithm.
 reference implementation's (separate actor and value encoders, 15 epochs of one minibatch); ``mamba`` runs MAMBA
 at the reference's sizes (its defaults), ``mamba_cpu`` as the ``cpu`` protocol runs it (its group's smaller
 windows and imagination batch, one update per two team episodes, one frame: ``protocols/cpu.yml``).
+``--set key:value ...`` changes the package's off-policy algorithms' settings (``masac``, ``clwpo``, ``mamba``), as
+``experiments train --hyperparams`` does, to time a screened variant beside the defaults.
 
 For each off-policy algorithm it also times ``train(gradient_steps=k)`` alone with bf16 mixed precision on
 and off (same weights, same buffer) and prints the ratio.
@@ -33,7 +35,7 @@ from stable_baselines3.common.vec_env import VecMonitor
 
 from sb3_clwpo import CLWPO, MAMBA, MAPPO, MASAC, make_vec_env
 from sb3_clwpo.common.tasks import TASKS
-from sb3_clwpo.experiments.config import read_hyperparams, resolve_hyperparams, split_hyperparams
+from sb3_clwpo.experiments.config import parse_overrides, read_hyperparams, resolve_hyperparams, split_hyperparams
 from sb3_clwpo.experiments.sweep import load_sweep
 
 TASK = "pistonball_5"
@@ -76,7 +78,8 @@ def time_updates(model: Any, n_updates: int) -> float:
 def build_off_policy(algo_class: type, **kwargs: Any) -> Callable[..., Any]:
     def build(args: argparse.Namespace, **overrides: Any) -> Any:
         env = make_vec_env(TASK, n_envs=args.n_envs, seed=0, frame_stack=args.frame_stack, image_size=args.image_size)
-        return algo_class("CnnPolicy", env, learning_starts=args.learning_starts, seed=0, **{**kwargs, **overrides})
+        settings = {**kwargs, **parse_overrides(args.set), **overrides}
+        return algo_class("CnnPolicy", env, learning_starts=args.learning_starts, seed=0, **settings)
 
     return build
 
@@ -187,13 +190,15 @@ def main() -> None:
     parser.add_argument("--ppo-rollouts", type=int, default=3, help="PPO and MAPPO rollouts timed (n_steps x envs each)")
     parser.add_argument("--n-updates", type=int, default=20, help="updates timed per precision setting")
     parser.add_argument("--profile-dir", default=None, help="write a profile of one update of each off-policy algorithm here")
+    parser.add_argument("--set", nargs="*", default=[], metavar="KEY:VALUE", help="settings of masac, clwpo and mamba")
     args = parser.parse_args()
     start_ticks = cpu_ticks()
 
     header = [
         f"$ python {' '.join(sys.argv)}",
         f"machine: {cpu_description()}, {th.get_num_threads()} torch threads, torch {th.__version__}",
-        f"task {TASK}, {args.n_envs} copies x 5 agents, {args.image_size}px gray, frame_stack {args.frame_stack}",
+        f"task {TASK}, {args.n_envs} copies x 5 agents, {args.image_size}px gray, frame_stack {args.frame_stack}"
+        + (f"; masac, clwpo and mamba with {parse_overrides(args.set)}" if args.set else ""),
         "",
         f"{'algo':<8} {'agent-steps/s':>14} {'s/update bf16':>14} {'s/update fp32':>14} {'fp32/bf16':>10}",
     ]
