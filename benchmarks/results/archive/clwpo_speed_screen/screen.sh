@@ -14,3 +14,5 @@ screen() {
 for seed in 0 1; do screen 1_train_freq_8 "$seed" train_freq:8; done
 # 1, third seed (the cpu row's first 300: 30.8 mean steps, target at episode 111): seeds 0-1 split (one worse, one better).
 screen 1_train_freq_8 2 train_freq:8
+# 0: the default (train_freq 4) on this CPU, seed 0, for a same-CPU wall-clock to the target.
+screen 0_default 0 train_freq:4
