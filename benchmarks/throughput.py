@@ -11,7 +11,8 @@ same run. Steps are agent-steps (SB3's ``num_timesteps``) for every algorithm.
 reference implementation's (separate actor and value encoders, 15 epochs of one minibatch); ``mamba`` runs MAMBA
 at the reference's sizes (its defaults), ``mamba_cpu`` as the ``cpu`` protocol runs it (its group's smaller
 windows and imagination batch, one update per two team episodes, one frame: ``protocols/cpu.yml``).
-``--set key:value ...`` changes the package's off-policy algorithms' settings (``masac``, ``clwpo``, ``mamba``), as
+``--set key:value ...`` changes the package's off-policy algorithms' settings (``masac``, ``clwpo``, ``mamba``,
+``mamba_cpu``), as
 ``experiments train --hyperparams`` does, to time a screened variant beside the defaults.
 
 For each off-policy algorithm it also times ``train(gradient_steps=k)`` alone with bf16 mixed precision on
@@ -78,7 +79,7 @@ def time_updates(model: Any, n_updates: int) -> float:
 def build_off_policy(algo_class: type, **kwargs: Any) -> Callable[..., Any]:
     def build(args: argparse.Namespace, **overrides: Any) -> Any:
         env = make_vec_env(TASK, n_envs=args.n_envs, seed=0, frame_stack=args.frame_stack, image_size=args.image_size)
-        settings = {**kwargs, **parse_overrides(args.set), **overrides}
+        settings = {**kwargs, **args.overrides, **overrides}
         return algo_class("CnnPolicy", env, learning_starts=args.learning_starts, seed=0, **settings)
 
     return build
@@ -124,7 +125,7 @@ def build_mamba_cpu(args: argparse.Namespace, **overrides: Any) -> Any:
     env_kwargs, _, algo_kwargs = split_hyperparams(resolve_hyperparams("mamba", TASK, job.hyperparams))
     env_kwargs["image_size"] = args.image_size
     env = make_vec_env(TASK, seed=0, **env_kwargs)
-    return MAMBA(env=env, seed=0, **{**algo_kwargs, "learning_starts": args.learning_starts, **overrides})
+    return MAMBA(env=env, seed=0, **{**algo_kwargs, "learning_starts": args.learning_starts, **args.overrides, **overrides})
 
 
 def build_ppo(args: argparse.Namespace) -> Any:
@@ -190,15 +191,16 @@ def main() -> None:
     parser.add_argument("--ppo-rollouts", type=int, default=3, help="PPO and MAPPO rollouts timed (n_steps x envs each)")
     parser.add_argument("--n-updates", type=int, default=20, help="updates timed per precision setting")
     parser.add_argument("--profile-dir", default=None, help="write a profile of one update of each off-policy algorithm here")
-    parser.add_argument("--set", nargs="*", default=[], metavar="KEY:VALUE", help="settings of masac, clwpo and mamba")
+    parser.add_argument("--set", nargs="*", default=[], metavar="KEY:VALUE", help="settings of masac, clwpo, mamba, mamba_cpu")
     args = parser.parse_args()
+    args.overrides = parse_overrides(args.set)  # malformed items fail here, before any model is built
     start_ticks = cpu_ticks()
 
     header = [
         f"$ python {' '.join(sys.argv)}",
         f"machine: {cpu_description()}, {th.get_num_threads()} torch threads, torch {th.__version__}",
         f"task {TASK}, {args.n_envs} copies x 5 agents, {args.image_size}px gray, frame_stack {args.frame_stack}"
-        + (f"; masac, clwpo and mamba with {parse_overrides(args.set)}" if args.set else ""),
+        + (f"; masac, clwpo, mamba and mamba_cpu with {args.overrides}" if args.overrides else ""),
         "",
         f"{'algo':<8} {'agent-steps/s':>14} {'s/update bf16':>14} {'s/update fp32':>14} {'fp32/bf16':>10}",
     ]

@@ -67,9 +67,8 @@ class MAMBA(MultiAgentOffPolicyAlgorithm):
     deconvolution decoder replace the reference's vector MLPs (pixels);
     the reward head's loss is a half squared error (DreamerV2's unit-variance Gaussian), not the reference's Huber
     error, which fits the median reward: pistonball's per-step rewards have 1st / 99th percentiles of -12 / 14 around a
-    median of -0.1
-    (``world_model_loss.py``); the reference's auxiliary action-prediction ("info") loss and SMAC's available-action
-    head are not included;
+    median of -0.1 (``world_model_loss.py``); the reference's auxiliary action-prediction ("info") loss and SMAC's
+    available-action head are not included;
     PPO trains on all ``horizon`` imagined steps (the reference drops its last one); agents that have left an
     episode (``info["active"]``) are masked out of every loss but the KL; Discrete actions only (as the reference).
 

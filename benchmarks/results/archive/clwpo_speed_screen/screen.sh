@@ -11,8 +11,7 @@ screen() {
 }
 # 1: half the updates (one per 8 vector steps, i.e. 32 env steps of the 4 copies): half the update cost per env
 # step, half the replay ratio (8 sampled steps per env step instead of 16).
-for seed in 0 1; do screen 1_train_freq_8 "$seed" train_freq:8; done
-# 1, third seed (the cpu row's first 300: 30.8 mean steps, target at episode 111): seeds 0-1 split (one worse, one better).
-screen 1_train_freq_8 2 train_freq:8
+# Seed 2 (the cpu row's first 300: 30.8 mean steps, target at episode 111) was added after seeds 0-1 split.
+for seed in 0 1 2; do screen 1_train_freq_8 "$seed" train_freq:8; done
 # 0: the default (train_freq 4) on this CPU, seed 0, for a same-CPU wall-clock to the target.
 screen 0_default 0 train_freq:4
