@@ -33,12 +33,14 @@ class CLWPOPolicy(MultiAgentPolicy):
     :param action_space: One agent's action space (Discrete or 1-D Box)
     :param lr_schedule: Learning rate schedule (actors, critics, values, teammate models)
     :param n_agents: Number of agents (set by the algorithm from the env)
-    :param embed_dim: Encoder features per agent (f1)
+    :param embed_dim: Encoder features per agent (f1). The paper gives no sizes; 128 (with 128-unit ``net_arch``)
+        learned pistonball_5 and cooperative pong at least as fast as 256 did, at 0.59x (pistonball_5) to 0.76x
+        (pong) the update time (docs/experiments.md, "Lean heads")
     :param hidden_dim: GRU size per agent (f2)
     :param local_dim: Local latent size s^i (f3)
     :param global_dim: Global latent size s (f4)
     :param mlp_dim: Hidden size of the world-model MLPs
-    :param net_arch: Hidden sizes of actors, teammate models, critics and values
+    :param net_arch: Hidden sizes of actors, teammate models, critics and values (default ``[128, 128]``)
     :param contrastive: InfoNCE state model (True) or pixel reconstruction (False, CLWPO-rec_obs)
     :param share_agent_params: One set of per-agent weights for all agents (critics included: then one critic network,
         told apart by a one-hot agent id)
@@ -56,7 +58,7 @@ class CLWPOPolicy(MultiAgentPolicy):
         action_space: spaces.Space,
         lr_schedule: Schedule,
         n_agents: int = 2,
-        embed_dim: int = 256,
+        embed_dim: int = 128,
         hidden_dim: int = 128,
         local_dim: int = 32,
         global_dim: int = 64,
@@ -81,7 +83,9 @@ class CLWPOPolicy(MultiAgentPolicy):
         self.embed_dim, self.hidden_dim, self.local_dim, self.global_dim, self.mlp_dim = (
             embed_dim, hidden_dim, local_dim, global_dim, mlp_dim,
         )  # fmt: skip
-        self.net_arch = net_arch if net_arch is not None else [256, 256]
+        # Every agent's critic reads all agents' features, so its first layer costs n^2 * (h + s + e) * width FLOPs per
+        # row: 128 units and a 128-d e^i cut a pistonball_5 update from 0.78 to 0.46 s without slower learning.
+        self.net_arch = net_arch if net_arch is not None else [128, 128]
         self.contrastive, self.share_agent_params = contrastive, share_agent_params
         self.world_model_lr, self.mixed_precision = world_model_lr, mixed_precision
         self.head = make_action_head(action_space)

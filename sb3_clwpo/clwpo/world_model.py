@@ -136,7 +136,7 @@ class RepresentationModel(nn.Module):
         observation_space: spaces.Space,
         n_agents: int,
         action_dim: int,
-        embed_dim: int = 256,
+        embed_dim: int = 128,
         hidden_dim: int = 128,
         local_dim: int = 32,
         global_dim: int = 64,

@@ -165,6 +165,17 @@ class MultiAgentAlgorithmMixin:
         except (KeyError, ValueError, RuntimeError, OSError, EOFError) as error:
             if isinstance(error, ValueError) and any(message in str(error) for message in _LOAD_CHECK_MESSAGES):
                 raise  # an env of another task or copy count: the message already names the problem and the fix
+            if isinstance(error, RuntimeError) and "size mismatch" in str(error):
+                # A sound file whose networks were built with other sizes (e.g. saved under an earlier release's
+                # defaults): PyTorch lists every tensor, so show the first and name the way to load it.
+                first = next(line.strip() for line in str(error).splitlines() if "size mismatch" in line)
+                raise ValueError(
+                    f"Could not load {cls.__name__} from {path!r}: its networks have other sizes than the ones this "
+                    f"version builds from the saved policy_kwargs ({first} ...). If it was saved with an earlier "
+                    "release's defaults, pass the sizes it was trained with, e.g. "
+                    f'{cls.__name__}.load(path, custom_objects={{"policy_kwargs": {{"embed_dim": 256, '
+                    '"net_arch": [256, 256]}}) for a CLWPO saved before 0.2.0a0\'s lean heads.'
+                ) from error
             raise ValueError(
                 f"Could not load {cls.__name__} from {path!r}: the file is corrupted or not a {cls.__name__} save "
                 f"({type(error).__name__}: {error}). Save it again with `model.save(path)`."
