@@ -135,6 +135,9 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
     """
 
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"CnnPolicy": CnnPolicy, "MlpPolicy": MlpPolicy}
+    earlier_sizes_hint: ClassVar[str] = (
+        ', with {"embed_dim": 256, "net_arch": [256, 256]} for a CLWPO saved before the lean heads of 0.2.0a0'
+    )
     policy: CLWPOPolicy
 
     def __init__(

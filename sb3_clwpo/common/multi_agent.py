@@ -11,7 +11,7 @@ their bases, so that its methods wrap SB3's:
 """
 
 from collections.abc import Callable
-from typing import Any, TypeVar
+from typing import Any, ClassVar, TypeVar
 
 import numpy as np
 import torch as th
@@ -81,6 +81,8 @@ class MultiAgentAlgorithmMixin:
 
     env_layout: MultiAgentLayout | None
     _learn_callback: BaseCallback | None
+    # The policy_kwargs that load a save of an earlier release whose default sizes differ (shown by ``load``'s error).
+    earlier_sizes_hint: ClassVar[str] = ""
     num_timesteps: int
     verbose: int
 
@@ -172,9 +174,8 @@ class MultiAgentAlgorithmMixin:
                 raise ValueError(
                     f"Could not load {cls.__name__} from {path!r}: its networks have other sizes than the ones this "
                     f"version builds from the saved policy_kwargs ({first} ...). If it was saved with an earlier "
-                    "release's defaults, pass the sizes it was trained with, e.g. "
-                    f'{cls.__name__}.load(path, custom_objects={{"policy_kwargs": {{"embed_dim": 256, '
-                    '"net_arch": [256, 256]}}) for a CLWPO saved before 0.2.0a0\'s lean heads.'
+                    f"release's defaults, pass the sizes it was trained with: {cls.__name__}.load(path, "
+                    f'custom_objects={{"policy_kwargs": {{...}}}}){cls.earlier_sizes_hint}.'
                 ) from error
             raise ValueError(
                 f"Could not load {cls.__name__} from {path!r}: the file is corrupted or not a {cls.__name__} save "
