@@ -12,8 +12,7 @@ reference implementation's (separate actor and value encoders, 15 epochs of one 
 at the reference's sizes (its defaults), ``mamba_cpu`` as the ``cpu`` protocol runs it (its group's smaller
 windows and imagination batch, one update per two team episodes, one frame: ``protocols/cpu.yml``).
 ``--set key:value ...`` changes the package's off-policy algorithms' settings (``masac``, ``clwpo``, ``mamba``,
-``mamba_cpu``), as
-``experiments train --hyperparams`` does, to time a screened variant beside the defaults.
+``mamba_cpu``), as ``experiments train --hyperparams`` does, to time a screened variant beside the defaults.
 
 For each off-policy algorithm it also times ``train(gradient_steps=k)`` alone with bf16 mixed precision on
 and off (same weights, same buffer) and prints the ratio.

@@ -119,8 +119,10 @@ def test_load_errors(model_class, tmp_path, tiny_kwargs) -> None:
     with pytest.raises(ValueError, match="corrupted"):
         model_class.load(truncated)
     # A sound save whose networks have other sizes than its policy_kwargs build (e.g. an earlier release's defaults).
-    with pytest.raises(ValueError, match="other sizes than the ones this version builds"):
+    with pytest.raises(ValueError, match="other sizes than the ones this version builds") as resized:
         model_class.load(tmp_path / "model", custom_objects={"policy_kwargs": {**model.policy_kwargs, "net_arch": [24]}})
+    # Only the class whose defaults changed names the sizes of its earlier saves.
+    assert ('"embed_dim": 256' in str(resized.value)) == (model_class is CLWPO)
     # Same per-agent spaces, another task: pistonball_6 has 6 agents.
     with pytest.raises(ValueError, match="task is 'pistonball_6'"):
         model_class.load(tmp_path / "model", env=tiny_env("pistonball_6"))
