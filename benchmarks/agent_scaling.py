@@ -6,7 +6,10 @@ grayscale, 2 stacked frames, each algorithm's defaults (small replay buffers: 20
 timed after ``learning_starts`` so that updates run. An env step is one step of the whole team (all agents act);
 linear cost in the number of agents gives a ratio of 5 / 20 = 0.25.
 
-    python benchmarks/agent_scaling.py [--algos clwpo masac] | tee benchmarks/results/agent_scaling.txt
+    python benchmarks/agent_scaling.py [--algos clwpo masac] [--set K:V ...] | tee -a benchmarks/results/agent_scaling.txt
+
+``--set`` changes the algorithms' settings, as in ``throughput.py`` (e.g. earlier network sizes, to compare them
+in the same run).
 
 Run it alone on the machine.
 """
@@ -14,21 +17,24 @@ Run it alone on the machine.
 import argparse
 import sys
 import time
+from typing import Any
 
 import torch as th
 from throughput import cpu_description, cpu_ticks, steal_report  # benchmarks/ is the script's folder, so it is on sys.path
 
 from sb3_clwpo import CLWPO, MASAC, make_vec_env
+from sb3_clwpo.experiments.config import parse_overrides
 
 ALGOS = {"clwpo": CLWPO, "masac": MASAC}
 TASKS = {"pistonball_5": 5, "pistonball": 20}
 
 
-def env_steps_per_second(algo: str, task: str, learning_starts: int, measure: int) -> float:
+def env_steps_per_second(algo: str, task: str, learning_starts: int, measure: int, overrides: dict[str, Any]) -> float:
     """Team steps per second of ``learn`` over ``measure`` team steps, after ``learning_starts`` team steps of random play."""
     n_agents = TASKS[task]
     env = make_vec_env(task, n_envs=1, seed=0, frame_stack=2, image_size=64)
-    model = ALGOS[algo]("CnnPolicy", env, buffer_size=5_000, learning_starts=learning_starts * n_agents, seed=0)
+    settings = {"buffer_size": 5_000, "learning_starts": learning_starts * n_agents, "seed": 0, **overrides}
+    model = ALGOS[algo]("CnnPolicy", env, **settings)
     model.learn((learning_starts + 20) * n_agents)  # random play, then the first updates (allocations, kernels)
     start_steps, start = model.num_timesteps, time.perf_counter()
     model.learn(measure * n_agents, reset_num_timesteps=False)
@@ -42,14 +48,17 @@ def main() -> None:
     parser.add_argument("--algos", nargs="+", default=list(ALGOS), choices=list(ALGOS))
     parser.add_argument("--learning-starts", type=int, default=200, help="team steps of random play")
     parser.add_argument("--measure", type=int, default=160, help="team steps timed")
+    parser.add_argument("--set", nargs="*", default=[], metavar="KEY:VALUE", help="settings of every algorithm measured")
     args = parser.parse_args()
+    overrides = parse_overrides(args.set)  # malformed items fail here, before any model is built
     start_ticks = cpu_ticks()
     print(f"$ python {' '.join(sys.argv)}")
     print(f"machine: {cpu_description()}, {th.get_num_threads()} torch threads, torch {th.__version__}")
-    print("one copy, 64px gray, frame_stack 2, each algorithm's defaults (precision: its 'auto')\n")
+    settings = f"with {overrides}" if overrides else "each algorithm's defaults"
+    print(f"one copy, 64px gray, frame_stack 2, {settings} (precision: its 'auto')\n")
     print(f"{'algo':<6} {'env-steps/s 5 agents':>21} {'env-steps/s 20 agents':>22} {'20 / 5':>7}")
     for algo in args.algos:
-        five, twenty = (env_steps_per_second(algo, task, args.learning_starts, args.measure) for task in TASKS)
+        five, twenty = (env_steps_per_second(algo, task, args.learning_starts, args.measure, overrides) for task in TASKS)
         print(f"{algo:<6} {five:>21.2f} {twenty:>22.2f} {twenty / five:>7.2f}", flush=True)
     print(steal_report(start_ticks))
 
