@@ -23,7 +23,14 @@ from sb3_clwpo.experiments.__main__ import main, parse_marks
 from sb3_clwpo.experiments.config import parse_overrides, resolve_hyperparams, split_hyperparams
 from sb3_clwpo.experiments.iqm import bootstrap_iqm, iqm_interval
 from sb3_clwpo.experiments.parameter_sharing import SharedPolicyEpisodeLogger
-from sb3_clwpo.experiments.plot import ablation_panels, aggregate, load_curves, make_plots, trailing_mean
+from sb3_clwpo.experiments.plot import (
+    ablation_panels,
+    aggregate,
+    load_curves,
+    make_plots,
+    seed_label,
+    trailing_mean,
+)
 from sb3_clwpo.experiments.sweep import Job, JobResult, LocalBackend, load_sweep, run_sweep
 from sb3_clwpo.experiments.table import make_tables, time_to_target
 from sb3_clwpo.experiments.train import train
@@ -476,6 +483,13 @@ def test_smoothing_and_standard_error_by_hand() -> None:
     np.testing.assert_allclose(curve.mean, [2.0, 3.0, 3.0])
     np.testing.assert_allclose(curve.sem, [1.0, 1.0, 0.0])  # std(ddof=1) of (1, 3) is sqrt(2), over sqrt(2) seeds
     np.testing.assert_array_equal(curve.n_seeds, [2, 2, 1])
+
+
+def test_legend_says_where_a_short_run_ends() -> None:
+    assert seed_label("CLWPO", np.array([3, 3, 3])) == "CLWPO (3 seeds)"
+    assert seed_label("MASAC", np.array([1, 1])) == "MASAC (1 seed)"
+    # A run still going: 2 seeds up to episode 2, then only the finished one.
+    assert seed_label("CLWPO", aggregate([np.ones(4), np.ones(2)]).n_seeds) == "CLWPO (2 seeds to episode 2, 1 to 4)"
 
 
 def test_plot_writes_figures(synthetic_logs: Path, tmp_path: Path, capsys: pytest.CaptureFixture) -> None:

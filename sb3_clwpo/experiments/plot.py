@@ -4,7 +4,8 @@
 Each run's ``team_return`` is smoothed with a trailing mean over ``smooth`` episodes (fewer at the
 start); at each episode, the curve is the mean over the seeds that have that episode, and the band
 the standard error (sample std with ``ddof=1`` over sqrt(seeds); none with a single seed). One panel
-per task.
+per task. Runs cut off early (or still running) count where they have episodes; the legend says up to which
+episode each curve has all its seeds.
 
 - ``fig2_returns.png``: the algorithms that are not ablations;
 - ``fig5_ablations.png``: the paper's Fig. 5 layout: on each task with ablation runs (one row per task),
@@ -57,6 +58,21 @@ def aggregate(per_seed: Sequence[np.ndarray]) -> Curve:
     several = n_seeds > 1
     sem[several] = np.nanstd(matrix[:, several], axis=0, ddof=1) / np.sqrt(n_seeds[several])
     return Curve(np.arange(1, length + 1), mean, sem, n_seeds)
+
+
+def seed_label(name: str, n_seeds: np.ndarray) -> str:
+    """
+    Legend entry of a curve: its name and how many seeds it averages.
+
+    A run still going (or cut off) has fewer episodes than the others, so the curve's later part averages
+    fewer seeds; the legend says where, rather than counting the short run as a full seed.
+    """
+    most, last = int(n_seeds.max()), int(n_seeds[-1])
+    plural = "s" * (most > 1)
+    if most == last:
+        return f"{name} ({most} seed{plural})"
+    until = int(np.flatnonzero(n_seeds == most)[-1]) + 1
+    return f"{name} ({most} seed{plural} to episode {until}, {last} to {len(n_seeds)})"
 
 
 def load_curves(log_folders: Sequence[str | Path], smooth: int = DEFAULT_SMOOTH) -> dict[str, dict[str, Curve]]:
@@ -125,9 +141,8 @@ def plot_panels(rows: Sequence[Sequence[Panel]], path: str | Path, title: str, s
         for ax, panel in zip(axes, row, strict=False):
             for algo in sorted(panel.curves, key=algo_sort_key):
                 curve = panel.curves[algo]
-                seeds = int(curve.n_seeds.max())
-                name = panel.labels.get(algo, label(algo))
-                (line,) = ax.plot(curve.episodes, curve.mean, label=f"{name} ({seeds} seed{'s' * (seeds > 1)})")
+                name = seed_label(panel.labels.get(algo, label(algo)), curve.n_seeds)
+                (line,) = ax.plot(curve.episodes, curve.mean, label=name)
                 ax.fill_between(
                     curve.episodes, curve.mean - curve.sem, curve.mean + curve.sem, color=line.get_color(), alpha=0.25
                 )
