@@ -51,8 +51,9 @@ def test_vec_monitor_records_every_agent_and_the_team_record_survives() -> None:
     env = VecMonitor(tiny_env(n_envs=1))
     env.reset()
     env.action_space.seed(0)
+    steps = 15  # tiny_env's episode length
     magnitude = np.zeros(env.num_envs)
-    for _ in range(15):
+    for _ in range(steps):
         _, rewards, dones, infos = env.step(np.array([env.action_space.sample() for _ in range(env.num_envs)]))
         magnitude += np.abs(rewards)
     assert dones.all()
@@ -62,9 +63,9 @@ def test_vec_monitor_records_every_agent_and_the_team_record_survives() -> None:
     # VecMonitor sums each agent's rewards in float32 and rounds to 6 decimals; pistonball's rewards of +-10s
     # cancel to a return near 0, so the float32 error scales with the summed magnitudes, not with the return
     # (1.25e-5 off a return of 0.0625 was seen).
-    tolerance = 4 * 15 * np.finfo(np.float32).eps * magnitude.max() + 5e-7
+    tolerance = 4 * steps * np.finfo(np.float32).eps * magnitude.max() + 5e-7
     assert infos[0]["team_episode"]["r"] == pytest.approx(np.mean(per_agent), rel=0, abs=tolerance)
-    assert infos[0]["team_episode"]["l"] == 15
+    assert infos[0]["team_episode"]["l"] == steps
 
 
 @pytest.mark.parametrize("model_class", MODELS)
