@@ -16,6 +16,7 @@ import torch as th
 import torch.nn.functional as F
 from torch import nn
 
+from sb3_clwpo.clwpo.latent_world_loss import masked_mean
 from sb3_clwpo.common.layers import AgentMLP
 from sb3_clwpo.common.type_aliases import MultiAgentSequenceSamples
 
@@ -57,4 +58,4 @@ def inverse_dynamics_loss(model: InverseDynamics, embed: th.Tensor, data: MultiA
     else:
         errors = 0.5 * (prediction - actions).pow(2).sum(-1)
     valid = (1.0 - data.is_first[:, 1:]).unsqueeze(-1) * data.active[:, :-1]
-    return (errors * valid).sum() / valid.sum().clamp(min=1.0)
+    return masked_mean(errors, valid)

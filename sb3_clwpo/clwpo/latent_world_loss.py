@@ -48,7 +48,8 @@ class CVBLoss(NamedTuple):
     embed: th.Tensor  # the embedding head's error on the encoder output e^i_t
 
 
-def _masked_mean(values: th.Tensor, mask: th.Tensor) -> th.Tensor:
+def masked_mean(values: th.Tensor, mask: th.Tensor) -> th.Tensor:
+    """Mean of ``values`` over the entries where ``mask`` is 1 (0 when there are none)."""
     return (values * mask).sum() / mask.sum().clamp(min=1.0)
 
 
@@ -95,7 +96,7 @@ def cvb_loss(
         contrastive = 0.5 * (prediction - target).pow(2).flatten(3).sum(-1).mean()
         accuracy = th.zeros((), device=global_latent.device)
     reward_error = 0.5 * (world.reward(global_latent).float() - symlog(data.rewards)).pow(2).sum(-1)
-    reward = _masked_mean(reward_error, not_first)
+    reward = masked_mean(reward_error, not_first)
     continuation = F.binary_cross_entropy_with_logits(
         world.continuation(global_latent).float().squeeze(-1), 1.0 - data.terminated
     )
@@ -103,7 +104,7 @@ def cvb_loss(
     kl_terms = balanced_kl(
         posterior.global_mean[:, 1:], posterior.global_std[:, 1:], prior_mean, prior_std, kl_balance, free_nats
     )
-    kl = _masked_mean(kl_terms, not_first[:, 1:])
+    kl = masked_mean(kl_terms, not_first[:, 1:])
     vae_kl = standard_normal_kl(posterior.global_mean, posterior.global_std).mean()
     decoded = representation.decode_local(global_latent).float()
     vae_rec = 0.5 * (decoded - posterior.local.detach()).pow(2).sum(-1).mean()
