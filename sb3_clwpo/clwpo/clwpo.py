@@ -20,7 +20,6 @@ from sb3_clwpo.clwpo.imagination import (
     imagination_value_loss,
     imagine,
 )
-from sb3_clwpo.clwpo.inverse_dynamics import inverse_dynamics_loss
 from sb3_clwpo.clwpo.latent_world_loss import CVBLoss, cvb_loss
 from sb3_clwpo.clwpo.policies import CLWPOPolicy, CnnPolicy, MlpPolicy
 from sb3_clwpo.clwpo.return_normalization import ReturnNormalizer
@@ -54,7 +53,7 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
 
     1. sample ``(B, T)`` windows; encode them once: per-agent CNN + GRU + MLP local latents ``s^i_t`` and
        the VAE's global latent ``s_t`` (Eq. 6); agent ``i``'s features are ``f^i_t = [h^i_t, s^i_t, e^i_t]``;
-    2. world-model step on the CVB (Eq. 7) plus the variance hinge (and, when weighted, each agent's inverse dynamics);
+    2. world-model step on the CVB (Eq. 7) plus the variance hinge;
     3. teammate-model step on the detached features (Eq. 8-9), and their errors ``eps_ij``;
     4. MASAC critic step (Eq. 3-4) on every agent's detached features;
     5. HPO actor step: ``model_free_weight * MASAC actor loss (Eq. 2) + self-imagination loss (Eq. 11)``,
@@ -104,9 +103,6 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
     :param contrastive_temperature: Temperature of the InfoNCE term (Eq. 7); smaller sharpens the scores
     :param variance_weight: Weight of the variance hinge in the world-model loss (``cvb.variance_hinge``):
         it keeps each noise-free latent dimension's std over a batch at 1 or more. 0 gives Eq. 7 alone
-    :param inverse_dynamics_weight: Weight of the per-agent inverse-dynamics loss in the world model's objective
-        (``inverse_dynamics.py``, not in the paper): agent ``i``'s encoder also learns to tell its own action from
-        ``[e^i_t, e^i_{t+1}]``, so that it keeps what that action changes. 0 (the default) builds no heads
     :param error_decay: Smoothing of the teammate-model errors over updates
     :param critic_representation_weight: Weight of the critic loss (Eq. 3) in the representation model's
         objective: the critics' TD error also shapes the encoder, GRU and local MLP through the features they
@@ -172,7 +168,6 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
         kl_balance: float = 0.8,
         contrastive_temperature: float = 0.1,
         variance_weight: float = 1.0,
-        inverse_dynamics_weight: float = 0.0,
         error_decay: float = 0.99,
         critic_representation_weight: float = 1.0,
         ent_coef: str | float = "auto",
@@ -206,25 +201,15 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
             "critic_representation_weight", critic_representation_weight, hint=" (0: the paper's CVB-only representation)"
         )
         check_number("variance_weight", variance_weight, hint=" (0: Eq. 7 alone)")
-        check_number("inverse_dynamics_weight", inverse_dynamics_weight, hint=" (0: no inverse-dynamics heads)")
         if not 0.0 <= kl_balance <= 1.0:
             raise ValueError(f"kl_balance must be in [0, 1] (0.8: DreamerV2's), got {kl_balance!r}.")
         check_number("contrastive_temperature", contrastive_temperature, strict=True, hint=" (default 0.1)")
         # The algorithm's own arguments decide these policy settings; the same key in policy_kwargs would
         # silently win otherwise.
-        for key, argument in (
-            ("contrastive", "contrastive"),
-            ("world_model_lr", "world_model_learning_rate"),
-            ("inverse_dynamics", "inverse_dynamics_weight"),
-        ):
+        for key, argument in (("contrastive", "contrastive"), ("world_model_lr", "world_model_learning_rate")):
             if key in (policy_kwargs or {}):
                 raise ValueError(f"Pass {argument}=... to CLWPO itself, not policy_kwargs[{key!r}].")
-        policy_kwargs = {
-            "contrastive": contrastive,
-            "world_model_lr": world_model_learning_rate,
-            "inverse_dynamics": inverse_dynamics_weight > 0,
-            **(policy_kwargs or {}),
-        }
+        policy_kwargs = {"contrastive": contrastive, "world_model_lr": world_model_learning_rate, **(policy_kwargs or {})}
         super().__init__(
             policy,
             env,
@@ -255,7 +240,7 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
         self.kl_scale, self.vae_kl_scale, self.free_nats, self.error_decay = kl_scale, vae_kl_scale, free_nats, error_decay
         self.critic_representation_weight = float(critic_representation_weight)
         self.kl_balance, self.contrastive_temperature = float(kl_balance), float(contrastive_temperature)
-        self.variance_weight, self.inverse_dynamics_weight = float(variance_weight), float(inverse_dynamics_weight)
+        self.variance_weight = float(variance_weight)
         if ent_coef_learning_rate is not None:
             check_number("ent_coef_learning_rate", ent_coef_learning_rate, hint=" (None: learning_rate)")
         self.ent_coef, self.target_entropy, self.ent_coef_learning_rate = ent_coef, target_entropy, ent_coef_learning_rate
@@ -360,14 +345,9 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
         # 1-2. One representation pass over the windows, then the world model on the CVB (Eq. 7). When the
         # critics shape the representation, its step waits for the critic loss and takes both at once (step 4).
         posterior, cvb = self.world_model_loss(data)
-        world_total = cvb.total
-        if policy.inverse is not None:
-            inverse = inverse_dynamics_loss(policy.inverse, posterior.embed, data)
-            world_total = world_total + self.inverse_dynamics_weight * inverse
-            logs["world_model/inverse_dynamics"] = float(inverse.detach())
         critic_shaped = self.critic_representation_weight > 0
         if not critic_shaped:
-            self._step(policy.world_model_optimizer, world_total, "world_model/total")
+            self._step(policy.world_model_optimizer, cvb.total, "world_model/total")
         for field, value in cvb._asdict().items():
             logs[f"world_model/{field}"] = float(value.detach())
         logs["world_model/local_std"] = float(posterior.local_std.detach().mean())
@@ -409,8 +389,8 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
         )  # fmt: skip
         if critic_shaped:
             # The CVB does not reach the critics, so their gradient is the critic loss's alone, as without shaping.
-            check_finite({"world_model/total": world_total})
-            self._step((policy.world_model_optimizer, policy.critic_optimizer), world_total + critic_loss, "train/critic_loss")
+            check_finite({"world_model/total": cvb.total})
+            self._step((policy.world_model_optimizer, policy.critic_optimizer), cvb.total + critic_loss, "train/critic_loss")
         else:
             self._step(policy.critic_optimizer, critic_loss, "train/critic_loss")
 

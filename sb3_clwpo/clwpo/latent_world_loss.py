@@ -31,6 +31,7 @@ import torch.nn.functional as F
 from sb3_clwpo.clwpo.cvb import balanced_kl, info_nce, standard_normal_kl, variance_hinge
 from sb3_clwpo.clwpo.world_model import LatentWorld, Posterior, RepresentationModel, symlog
 from sb3_clwpo.common.type_aliases import MultiAgentSequenceSamples
+from sb3_clwpo.mappo.losses import masked_mean
 
 
 class CVBLoss(NamedTuple):
@@ -46,11 +47,6 @@ class CVBLoss(NamedTuple):
     vae_rec: th.Tensor
     variance: th.Tensor  # the variance hinge of the global latent
     embed: th.Tensor  # the embedding head's error on the encoder output e^i_t
-
-
-def masked_mean(values: th.Tensor, mask: th.Tensor) -> th.Tensor:
-    """Mean of ``values`` over the entries where ``mask`` is 1 (0 when there are none)."""
-    return (values * mask).sum() / mask.sum().clamp(min=1.0)
 
 
 def cvb_loss(

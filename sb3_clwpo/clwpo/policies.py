@@ -16,7 +16,6 @@ import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
 
-from sb3_clwpo.clwpo.inverse_dynamics import InverseDynamics
 from sb3_clwpo.clwpo.world_model import AgentState, LatentWorld, RepresentationModel, layer_norm_mlp
 from sb3_clwpo.common.distributions import ActionSample, CategoricalHead, make_action_head
 from sb3_clwpo.common.layers import AgentMLP
@@ -43,8 +42,6 @@ class CLWPOPolicy(MultiAgentPolicy):
     :param mlp_dim: Hidden size of the world-model MLPs
     :param net_arch: Hidden sizes of actors, teammate models, critics and values (default ``[128, 128]``)
     :param contrastive: InfoNCE state model (True) or pixel reconstruction (False, CLWPO-rec_obs)
-    :param inverse_dynamics: Build the per-agent inverse-dynamics heads (``inverse_dynamics.py``), trained with the
-        world model; set by ``CLWPO(inverse_dynamics_weight=...)``
     :param share_agent_params: One set of per-agent weights for all agents (critics included: then one critic network,
         told apart by a one-hot agent id)
     :param world_model_lr: Learning rate of the representation model and latent world
@@ -68,7 +65,6 @@ class CLWPOPolicy(MultiAgentPolicy):
         mlp_dim: int = 256,
         net_arch: list[int] | None = None,
         contrastive: bool = True,
-        inverse_dynamics: bool = False,
         share_agent_params: bool = False,
         world_model_lr: float = 3e-4,
         mixed_precision: bool = False,
@@ -90,7 +86,7 @@ class CLWPOPolicy(MultiAgentPolicy):
         # Every agent's critic reads all agents' features, so its first layer costs n^2 * (h + s + e) * width FLOPs per
         # row: 128 units and a 128-d e^i cut a pistonball_5 update from 0.78 to 0.46 s without slower learning.
         self.net_arch = net_arch if net_arch is not None else [128, 128]
-        self.contrastive, self.share_agent_params, self.inverse_dynamics = contrastive, share_agent_params, inverse_dynamics
+        self.contrastive, self.share_agent_params = contrastive, share_agent_params
         self.world_model_lr, self.mixed_precision = world_model_lr, mixed_precision
         self.head = make_action_head(action_space)
         self._build(lr_schedule)
@@ -127,20 +123,12 @@ class CLWPOPolicy(MultiAgentPolicy):
         self.value_target = layer_norm_mlp(n * feature_dim, self.net_arch[0], n, layers=len(self.net_arch))
         self.value_target.load_state_dict(self.value.state_dict())
         self.value_target.requires_grad_(False)
-        # Built last and only when asked for, so that a model without the heads keeps its state_dict and every other
-        # network the same initial weights.
-        self.inverse: InverseDynamics | None = None
-        if self.inverse_dynamics:
-            self.inverse = InverseDynamics(n, self.embed_dim, action_dim, self.mlp_dim, shared)
 
         def make(params: Any, lr: float) -> th.optim.Optimizer:
             return self.optimizer_class(params, lr=lr, **self.optimizer_kwargs)  # type: ignore[call-arg]
 
         lr = lr_schedule(1)
-        world_params = [*self.representation.parameters(), *self.world.parameters()]
-        if self.inverse is not None:
-            world_params += list(self.inverse.parameters())
-        self.world_model_optimizer = make(world_params, self.world_model_lr)
+        self.world_model_optimizer = make([*self.representation.parameters(), *self.world.parameters()], self.world_model_lr)
         self.teammate_optimizer = make(self.teammates.parameters(), lr)
         self.critic_optimizer = make(self.critic.parameters(), lr)
         self.actor_optimizer = make(self.actor.parameters(), lr)
@@ -157,7 +145,6 @@ class CLWPOPolicy(MultiAgentPolicy):
             mlp_dim=self.mlp_dim,
             net_arch=self.net_arch,
             contrastive=self.contrastive,
-            inverse_dynamics=self.inverse_dynamics,
             share_agent_params=self.share_agent_params,
             world_model_lr=self.world_model_lr,
             mixed_precision=self.mixed_precision,
@@ -249,9 +236,8 @@ class CLWPOPolicy(MultiAgentPolicy):
         return th.as_tensor(actions)
 
     def set_training_mode(self, mode: bool) -> None:
-        for module in (self.representation, self.world, self.actor, self.teammates, self.critic, self.value, self.inverse):
-            if module is not None:
-                module.train(mode)
+        for module in (self.representation, self.world, self.actor, self.teammates, self.critic, self.value):
+            module.train(mode)
         self.training = mode
 
 
