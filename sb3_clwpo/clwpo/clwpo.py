@@ -25,6 +25,7 @@ from sb3_clwpo.clwpo.policies import CLWPOPolicy, CnnPolicy, MlpPolicy
 from sb3_clwpo.clwpo.return_normalization import ReturnNormalizer
 from sb3_clwpo.clwpo.teammate_models import teammate_errors, teammate_loss
 from sb3_clwpo.clwpo.world_model import Posterior
+from sb3_clwpo.common.masking import masked_mean
 from sb3_clwpo.common.multi_agent import check_finite, check_number
 from sb3_clwpo.common.off_policy import MultiAgentOffPolicyAlgorithm
 from sb3_clwpo.common.soft_actor_critic import (
@@ -397,7 +398,7 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
         # 5. HPO actor: alpha_HPO * MASAC (Eq. 2) + self-imagination (Eq. 11) from the posterior states.
         sample = policy.act(features_t)
         masac_terms, entropy, q_pi = soft_actor_loss(head, policy.q_values, state, actions, sample, ent_coef)
-        masac_actor_loss = (masac_terms * valid).sum() / valid.sum().clamp(min=1.0)
+        masac_actor_loss = masked_mean(masac_terms, valid)
         actor_loss = self.model_free_weight * masac_actor_loss
         imagined = self._imagine(posterior, data, horizons) if self.imagination else None
         if imagined is not None:

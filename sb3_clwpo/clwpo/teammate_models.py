@@ -15,6 +15,7 @@ import torch.nn.functional as F
 
 from sb3_clwpo.clwpo.adaptive_horizon import continuous_teammate_error, discrete_teammate_error
 from sb3_clwpo.common.distributions import CategoricalHead
+from sb3_clwpo.common.masking import masked_mean
 
 if TYPE_CHECKING:
     from sb3_clwpo.clwpo.policies import CLWPOPolicy
@@ -43,7 +44,7 @@ def teammate_loss(
         predicted = th.tanh(params[..., : policy.head.action_dim])
         per_pair = F.smooth_l1_loss(predicted, actions.float().unsqueeze(1).expand_as(predicted), reduction="none").sum(-1)
     pair_mask = (1.0 - th.eye(n, device=features.device)) * valid.unsqueeze(-1) * valid.unsqueeze(-2)
-    return (per_pair * pair_mask).sum() / pair_mask.sum().clamp(min=1.0), params.detach()
+    return masked_mean(per_pair, pair_mask), params.detach()
 
 
 def teammate_errors(policy: "CLWPOPolicy", features: th.Tensor, model_params: th.Tensor) -> th.Tensor:

@@ -20,6 +20,7 @@ from torch import nn
 
 from sb3_clwpo.common.distributions import ActionHead, ActionSample, CategoricalHead
 from sb3_clwpo.common.layers import AgentMLP
+from sb3_clwpo.common.masking import masked_mean
 
 
 class JointCritic(nn.Module):
@@ -211,7 +212,7 @@ def action_gap(q_values: th.Tensor, weights: th.Tensor) -> float:
     """
     if q_values.dim() < 3:
         return float("nan")
-    return float((action_gaps(q_values) * weights).sum() / weights.sum().clamp(min=1.0))
+    return float(masked_mean(action_gaps(q_values), weights))
 
 
 def temperature_loss(log_ent_coef: th.Tensor, entropy: th.Tensor, target_entropy: float) -> th.Tensor:

@@ -20,8 +20,9 @@ from typing import TYPE_CHECKING, NamedTuple
 import torch as th
 
 from sb3_clwpo.clwpo.lambda_return import lambda_returns
+from sb3_clwpo.common.masking import masked_mean
 from sb3_clwpo.mamba.world_model import RSSMState
-from sb3_clwpo.mappo.losses import clipped_surrogate_loss, clipped_value_loss, masked_mean
+from sb3_clwpo.mappo.losses import clipped_surrogate_loss, clipped_value_loss
 
 if TYPE_CHECKING:
     from sb3_clwpo.mamba.policies import MAMBAPolicy

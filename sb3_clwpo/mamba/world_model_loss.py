@@ -21,10 +21,10 @@ from typing import NamedTuple
 import torch as th
 import torch.nn.functional as F
 
+from sb3_clwpo.common.masking import masked_mean
 from sb3_clwpo.common.type_aliases import MultiAgentSequenceSamples
 from sb3_clwpo.mamba.latent import balanced_categorical_kl
 from sb3_clwpo.mamba.world_model import MAMBAWorldModel, Posterior
-from sb3_clwpo.mappo.losses import masked_mean
 
 
 class WorldModelLoss(NamedTuple):

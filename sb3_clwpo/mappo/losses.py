@@ -8,13 +8,9 @@ act (agents that have left the episode do not count), as the reference implement
 import torch as th
 import torch.nn.functional as F
 
+from sb3_clwpo.common.masking import masked_mean
 from sb3_clwpo.mappo.buffers import MultiAgentRolloutSamples
 from sb3_clwpo.mappo.policies import MAPPOPolicy
-
-
-def masked_mean(values: th.Tensor, mask: th.Tensor) -> th.Tensor:
-    """Mean of ``values`` where ``mask`` is 1 (agents that act); 0 when nothing is active."""
-    return (values * mask).sum() / mask.sum().clamp(min=1.0)
 
 
 def clipped_surrogate_loss(

@@ -8,6 +8,7 @@ from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, Schedule
 from stable_baselines3.common.utils import polyak_update
 
+from sb3_clwpo.common.masking import masked_mean
 from sb3_clwpo.common.off_policy import MultiAgentOffPolicyAlgorithm
 from sb3_clwpo.common.soft_actor_critic import (
     action_gap,
@@ -165,7 +166,7 @@ class MASAC(MultiAgentOffPolicyAlgorithm):
         actor_terms, entropy, q_pi = soft_actor_loss(head, policy.q_values, state.detach(), actions, sample, ent_coef)
         # Every sampled state trains the actors (no transition is needed), except those of agents that have left.
         acting = data.active[:, 0]
-        actor_loss = (actor_terms * acting).sum() / acting.sum().clamp(min=1.0)
+        actor_loss = masked_mean(actor_terms, acting)
         self._step(policy.actor_optimizer, actor_loss, "actor_loss")
 
         ent_coef_loss = temperature_loss(self.log_ent_coef, entropy, self.target_entropy_value)
