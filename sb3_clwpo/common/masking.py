@@ -7,8 +7,8 @@ def masked_mean(values: th.Tensor, mask: th.Tensor) -> th.Tensor:
     """
     Mean of ``values`` over the entries where ``mask`` is 1 (0 when there are none).
 
-    Every loss of the package that averages over agents or steps uses it, so that agents that have left an episode,
-    and transitions across a reset, count in neither the sum nor the count.
+    The algorithms' losses average with it, so that agents that have left an episode and transitions across a reset
+    count in neither the sum nor the count (CLWPO's imagination losses weight the sum, so they write out their own).
 
     :param values: Any shape
     :param mask: 0/1 weights, broadcastable to ``values``. The count is ``mask.sum()``: a mask broadcast over an axis

@@ -160,8 +160,7 @@ def soft_critic_loss(
         current_q = [q.gather(-1, actions.long().unsqueeze(-1)).squeeze(-1) for q in current_q]
     else:
         current_q = [q.squeeze(-1) for q in current_q]
-    n_valid = valid.sum().clamp(min=1.0)
-    loss = th.stack([0.5 * (((q - target_q) ** 2) * valid).sum() / n_valid for q in current_q]).sum()
+    loss = th.stack([masked_mean(0.5 * (q - target_q) ** 2, valid) for q in current_q]).sum()
     return loss, current_q[0].detach().mean()
 
 
