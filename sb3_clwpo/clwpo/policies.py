@@ -108,8 +108,11 @@ class CLWPOPolicy(MultiAgentPolicy):
         feature_dim = self.representation.feature_dim
         # LayerNorm in the hidden layers keeps the heads well conditioned whatever the features' scale (DreamerV3).
         self.actor = AgentMLP(n, feature_dim, self.net_arch, self.head.n_outputs, shared=shared, layer_norm=True)
-        # Agent i's model of teammate j is network i * n + j (Eq. 8-9); the diagonal ones are never trained or used.
-        self.teammates = AgentMLP(n * n, feature_dim, self.net_arch, self.head.n_outputs, layer_norm=True)
+        # The model of teammate j (Eq. 8-9) is network j, used by every agent i != j. Agent i's own models pi_hat_{i->j}
+        # of the paper would be n - 1 copies of each: trained on the same (f^j, a^j) with the same loss, they differ
+        # only in their initialisation, and their n^2 networks made a 20-agent update 8x a 5-agent one.
+        self.teammates = AgentMLP(n, feature_dim, self.net_arch, self.head.n_outputs, layer_norm=True)
+        self.register_load_state_dict_pre_hook(_one_model_per_teammate)
         n_q = self.head.n_actions if isinstance(self.head, CategoricalHead) else 1
         # Agent i's twin critics Q^m_{w_i} (Eq. 3-4) over (every agent's features, teammates' actions, agent id): one
         # network per agent, as the paper's w_i. One network shared by all agents (0.2.0a0 before screen 24) left the
@@ -162,13 +165,11 @@ class CLWPOPolicy(MultiAgentPolicy):
         """
         Agent i's model of teammate j on ``features[..., i, j, :]``: ``(..., n_i, n_j, F) -> (..., n_i, n_j, k)``.
 
-        On real data every agent reads the same ``f^j`` (``features.unsqueeze(-3).expand(...)``); in imagination
-        row i holds the features of agent i's own imagined trajectory.
+        In imagination row i holds the features of agent i's own imagined trajectory. On real data every agent reads
+        the same ``f^j``: pass ``(..., n_j, F)`` and get ``(..., n_j, k)``, the same for every agent i.
         """
-        n = self.n_agents
         with self.autocast():
-            out = self.teammates(features.flatten(-3, -2))
-        return out.float().unflatten(-2, (n, n))
+            return self.teammates(features).float()
 
     # --- acting -------------------------------------------------------------------------------
     def initial_numpy_state(self, n_envs: int) -> NumpyState:
@@ -239,6 +240,22 @@ class CLWPOPolicy(MultiAgentPolicy):
         for module in (self.representation, self.world, self.actor, self.teammates, self.critic, self.value):
             module.train(mode)
         self.training = mode
+
+
+def _one_model_per_teammate(module: "CLWPOPolicy", state_dict: dict[str, Any], prefix: str, *args: Any) -> None:
+    """
+    Load a policy saved with one teammate model per pair (0.2.0a0): keep agent ``(j + 1) % n``'s model of each ``j``.
+
+    Its ``n^2`` networks sat at ``i * n + j``; any one of the ``n - 1`` trained models of ``j`` is a model of ``j``.
+    """
+    n = module.n_agents
+    keep = th.tensor([((j + 1) % n) * n + j for j in range(n)])
+    current = module.teammates.state_dict()
+    for name, tensor in current.items():
+        saved = state_dict.get(f"{prefix}teammates.{name}")
+        # Only the agent-batched weights and biases have an agent axis; LayerNorm's are per unit.
+        if saved is not None and n > 1 and tensor.shape[0] == n and saved.shape[0] == n * n and saved.dim() == tensor.dim():
+            state_dict[f"{prefix}teammates.{name}"] = saved[keep]
 
 
 class CnnPolicy(CLWPOPolicy):

@@ -11,7 +11,8 @@ def masked_mean(values: th.Tensor, mask: th.Tensor) -> th.Tensor:
     count in neither the sum nor the count (CLWPO's imagination losses weight the sum, so they write out their own).
 
     :param values: Any shape
-    :param mask: 0/1 weights, broadcastable to ``values``. The count is ``mask.sum()``: a mask broadcast over an axis
-        of ``values`` counts each of its entries once, so that axis is summed, not averaged
+    :param mask: 0/1 weights (or non-negative counts, for a weighted mean), broadcastable to ``values``. The count
+        is ``mask.sum()``: a mask broadcast over an axis of ``values`` counts each of its entries once, so that axis is
+        summed, not averaged
     """
     return (values * mask).sum() / mask.sum().clamp(min=1.0)

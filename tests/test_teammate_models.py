@@ -1,0 +1,84 @@
+"""Teammate models (Eq. 8-9): one model of each teammate for all agents, its loss, its errors, old saves."""
+
+import itertools
+
+import pytest
+import torch as th
+import torch.nn.functional as F
+
+from sb3_clwpo import CLWPO
+from sb3_clwpo.clwpo.teammate_models import teammate_errors, teammate_loss
+from tests.conftest import TINY_CLWPO, tiny_env
+
+
+def _model(continuous: bool = False) -> CLWPO:
+    return CLWPO("CnnPolicy", tiny_env(continuous=continuous), **{**TINY_CLWPO, "seed": 0})
+
+
+def _features(model: CLWPO, rows: int = 6) -> th.Tensor:
+    return th.randn(rows, model.n_agents, model.policy.representation.feature_dim, generator=th.Generator().manual_seed(1))
+
+
+def test_one_network_per_teammate() -> None:
+    policy = _model().policy
+    n = policy.n_agents
+    assert all(layer.weight.shape[0] == n for layer in policy.teammates if hasattr(layer, "n_agents"))
+    features = _features(_model())
+    # Every agent reads the same model of j: the pairwise call repeats the per-teammate one along agent i.
+    per_mate = policy.teammate_params(features)
+    pairwise = policy.teammate_params(features.unsqueeze(-3).expand(-1, n, -1, -1))
+    assert per_mate.shape == (6, n, 3) and pairwise.shape == (6, n, n, 3)
+    th.testing.assert_close(pairwise, per_mate.unsqueeze(1).expand_as(pairwise))
+
+
+@pytest.mark.parametrize("continuous", [False, True])
+def test_loss_averages_the_valid_pairs(continuous: bool) -> None:
+    model = _model(continuous)
+    policy, n = model.policy, model.n_agents
+    features = _features(model)
+    generator = th.Generator().manual_seed(2)
+    continuous_actions = th.rand(6, n, 1, generator=generator) * 2 - 1
+    actions = continuous_actions if continuous else th.randint(0, 3, (6, n), generator=generator)
+    valid = th.ones(6, n)
+    valid[0, 1] = valid[3, 4] = valid[3, 2] = 0.0  # agents that have left
+    valid[5] = 0.0  # a transition across a reset
+    valid[4, 1:] = 0.0  # one agent left in the row: no pair
+    loss, params = teammate_loss(policy, features, actions, valid)
+    # Eq. 8 / Eq. 9 written out pair by pair: agent i's model of j is network j.
+    terms = []
+    for row, i, j in itertools.product(range(6), range(n), range(n)):
+        if i != j and valid[row, i] and valid[row, j]:
+            if continuous:
+                terms.append(F.smooth_l1_loss(th.tanh(params[row, j, :1]), actions[row, j].float(), reduction="sum"))
+            else:
+                terms.append(-F.log_softmax(params[row, j], -1)[actions[row, j]])
+    th.testing.assert_close(loss, th.stack(terms).mean())
+    loss.backward()
+    assert all(p.grad is not None for p in policy.teammates.parameters())
+
+
+def test_errors_are_per_teammate() -> None:
+    model = _model()
+    policy, n = model.policy, model.n_agents
+    features = _features(model)
+    params = policy.teammate_params(features)
+    errors = teammate_errors(policy, features, params)
+    expected = 0.5 * (F.softmax(policy.actor(features), -1) - F.softmax(params, -1)).abs().sum(-1).mean(0)  # (n,)
+    th.testing.assert_close(errors, expected.expand(n, n) * (1 - th.eye(n)))
+
+
+def test_loads_a_policy_with_one_model_per_pair() -> None:
+    # 0.2.0a0 saved n^2 teammate networks, agent i's model of j at i * n + j: each j keeps agent (j + 1) % n's.
+    policy = _model().policy
+    n = policy.n_agents
+    old = policy.state_dict()
+    for name, tensor in policy.teammates.state_dict().items():
+        if tensor.shape[0] == n and tensor.dim() >= 2:
+            old[f"teammates.{name}"] = th.randn(n * n, *tensor.shape[1:])
+    fresh = _model().policy
+    fresh.load_state_dict(old)
+    for name, tensor in fresh.teammates.state_dict().items():
+        saved = old[f"teammates.{name}"]
+        expected = saved[[((j + 1) % n) * n + j for j in range(n)]] if saved.shape[0] == n * n else saved
+        th.testing.assert_close(tensor, expected)
+    assert fresh.teammates[0].weight.shape[0] == n
