@@ -67,18 +67,33 @@ def test_errors_are_per_teammate() -> None:
     th.testing.assert_close(errors, expected.expand(n, n) * (1 - th.eye(n)))
 
 
-def test_loads_a_policy_with_one_model_per_pair() -> None:
-    # 0.2.0a0 saved n^2 teammate networks, agent i's model of j at i * n + j: each j keeps agent (j + 1) % n's.
-    policy = _model().policy
-    n = policy.n_agents
-    old = policy.state_dict()
-    for name, tensor in policy.teammates.state_dict().items():
-        if tensor.shape[0] == n and tensor.dim() >= 2:
-            old[f"teammates.{name}"] = th.randn(n * n, *tensor.shape[1:])
-    fresh = _model().policy
-    fresh.load_state_dict(old)
-    for name, tensor in fresh.teammates.state_dict().items():
-        saved = old[f"teammates.{name}"]
-        expected = saved[[((j + 1) % n) * n + j for j in range(n)]] if saved.shape[0] == n * n else saved
-        th.testing.assert_close(tensor, expected)
-    assert fresh.teammates[0].weight.shape[0] == n
+def test_loads_a_model_with_one_model_per_pair() -> None:
+    # 0.2.0a0 saved n^2 teammate networks, agent i's model of j at i * n + j: each j keeps agent (j + 1) % n's, and
+    # the Adam moments of its weights with it.
+    model = _model()
+    model.learn(120)  # past learning_starts: the teammate optimizer has moments
+    n = model.n_agents
+    params = model.get_parameters()
+    old_policy, old_adam = params["policy"], params["policy.teammate_optimizer"]
+    names = [name for name, _ in model.policy.teammates.named_parameters()]
+    for position, name in enumerate(names):
+        tensor = old_policy[f"teammates.{name}"]
+        if tensor.dim() > 1:  # agent-batched weights and biases
+            old_policy[f"teammates.{name}"] = th.randn(n * n, *tensor.shape[1:])
+            moments = old_adam["state"][old_adam["param_groups"][0]["params"][position]]
+            for key in ("exp_avg", "exp_avg_sq"):
+                moments[key] = th.rand(n * n, *tensor.shape[1:])
+    keep = [((j + 1) % n) * n + j for j in range(n)]
+    expected = {name: old_policy[f"teammates.{name}"] for name in names}
+    expected_moments = [dict(old_adam["state"][idx]) for idx in old_adam["param_groups"][0]["params"]]
+
+    fresh = _model()
+    fresh.set_parameters(params)  # what CLWPO.load calls
+    for position, (name, param) in enumerate(fresh.policy.teammates.named_parameters()):
+        saved = expected[name]
+        th.testing.assert_close(param.data, saved[keep] if saved.shape[0] == n * n else saved)
+        state = fresh.policy.teammate_optimizer.state[param]
+        old_moment = expected_moments[position]["exp_avg"]
+        th.testing.assert_close(state["exp_avg"], old_moment[keep] if old_moment.shape[0] == n * n else old_moment)
+    fresh.learn(120)  # Adam steps on the cut moments
+    assert all(bool(th.isfinite(p).all()) for p in fresh.policy.teammates.parameters())

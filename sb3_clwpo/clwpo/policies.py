@@ -133,6 +133,7 @@ class CLWPOPolicy(MultiAgentPolicy):
         lr = lr_schedule(1)
         self.world_model_optimizer = make([*self.representation.parameters(), *self.world.parameters()], self.world_model_lr)
         self.teammate_optimizer = make(self.teammates.parameters(), lr)
+        self.teammate_optimizer.register_load_state_dict_pre_hook(_one_adam_state_per_teammate)
         self.critic_optimizer = make(self.critic.parameters(), lr)
         self.actor_optimizer = make(self.actor.parameters(), lr)
         self.value_optimizer = make(self.value.parameters(), lr)
@@ -242,20 +243,34 @@ class CLWPOPolicy(MultiAgentPolicy):
         self.training = mode
 
 
+def _kept_pairs(n: int) -> th.Tensor:
+    """Of 0.2.0a0's ``n^2`` per-pair networks (agent i's model of j at ``i * n + j``), agent ``(j + 1) % n``'s of each j."""
+    return th.tensor([((j + 1) % n) * n + j for j in range(n)])
+
+
 def _one_model_per_teammate(module: "CLWPOPolicy", state_dict: dict[str, Any], prefix: str, *args: Any) -> None:
     """
     Load a policy saved with one teammate model per pair (0.2.0a0): keep agent ``(j + 1) % n``'s model of each ``j``.
 
-    Its ``n^2`` networks sat at ``i * n + j``; any one of the ``n - 1`` trained models of ``j`` is a model of ``j``.
+    Any one of the ``n - 1`` models of ``j`` was trained on all of ``j``'s data, so it is a model of ``j``.
     """
     n = module.n_agents
-    keep = th.tensor([((j + 1) % n) * n + j for j in range(n)])
-    current = module.teammates.state_dict()
-    for name, tensor in current.items():
+    for name, tensor in module.teammates.state_dict().items():
         saved = state_dict.get(f"{prefix}teammates.{name}")
         # Only the agent-batched weights and biases have an agent axis; LayerNorm's are per unit.
         if saved is not None and n > 1 and tensor.shape[0] == n and saved.shape[0] == n * n and saved.dim() == tensor.dim():
-            state_dict[f"{prefix}teammates.{name}"] = saved[keep]
+            state_dict[f"{prefix}teammates.{name}"] = saved[_kept_pairs(n)]
+
+
+def _one_adam_state_per_teammate(optimizer: th.optim.Optimizer, state_dict: dict[str, Any]) -> None:
+    """The teammate optimizer's side of ``_one_model_per_teammate``: its moments per pair, cut the same way."""
+    params = [param for group in optimizer.param_groups for param in group["params"]]
+    saved_ids = [idx for group in state_dict["param_groups"] for idx in group["params"]]
+    for param, idx in zip(params, saved_ids, strict=False):
+        n = param.shape[0] if param.dim() > 1 else 0  # agent-batched weights and biases only
+        for key, value in state_dict["state"].get(idx, {}).items():
+            if n > 1 and isinstance(value, th.Tensor) and value.shape == (n * n, *param.shape[1:]):
+                state_dict["state"][idx][key] = value[_kept_pairs(n)]
 
 
 class CnnPolicy(CLWPOPolicy):
