@@ -19,10 +19,6 @@ Two kernel choices of the fp32 update on CPU, each against what it replaced, the
 6. ``channels_last`` inputs against the default layout for the convolutions that all agents share: a shared-weight
    encoder's (``share_agent_params``, agents folded into the batch) and the pixel decoder's transposed ones
    (``ObservationDecoder``: MAMBA, CLWPO-rec_obs), forward and backward.
-7. The centralised critics (``JointCritic``, twin, 128 units, CLWPO's 288 features per agent, 240 rows): every
-   agent's MLP on its concatenated row ``[joint state, actions_i, id_i]`` (before) against the first layer reading
-   the joint state once for all agents (``SharedInputAgentLinear``, after), at 2, 5 and 20 agents, forward without
-   a graph and forward and backward into the joint state.
 
     python benchmarks/update_kernels.py | tee benchmarks/results/update_kernels.txt
     python benchmarks/update_kernels.py --sections convs clwpo_update masac_update --bf16 \\
@@ -48,9 +44,7 @@ from sb3_clwpo import CLWPO, MASAC, make_vec_env
 from sb3_clwpo.clwpo.world_model import ObservationDecoder
 from sb3_clwpo.common import encoders
 from sb3_clwpo.common.encoders import AgentImageCNN
-from sb3_clwpo.common.layers import AgentMLP
 from sb3_clwpo.common.precision import autocast, bf16_supported
-from sb3_clwpo.common.soft_actor_critic import JointCritic
 
 GROUPED = 10**9  # a PER_AGENT_CONV_MIN_BATCH that no batch reaches: always the grouped call
 # The package's thresholds (fp32, bf16 autocast), restored after each section.
@@ -240,44 +234,7 @@ def channels_last_section() -> None:
         print(f"{label:<44} {times[0]:>11.1f} {times[1]:>17.1f} {times[1] / times[0]:>6.2f}", flush=True)
 
 
-def time_joint_critic(n_agents: int) -> dict[str, tuple[float, float]]:
-    """Median ms of the critics before (AgentMLP on concatenated rows) and after (``JointCritic``), per pass."""
-    th.manual_seed(0)
-    before_nets = [AgentMLP(n_agents, n_agents * (288 + 3 + 1), [128, 128], 3, layer_norm=True) for _ in range(2)]
-    th.manual_seed(0)
-    critic = JointCritic(n_agents, n_agents * 288, 3, 3, [128, 128], 2)  # the same weights, input-major
-    state = th.randn(240, n_agents * 288, requires_grad=True)
-    actions = nn.functional.one_hot(th.randint(0, 3, (240, n_agents)), 3).float()
-
-    def before() -> list[th.Tensor]:
-        rows = critic.critic_input(state, actions, None)  # what each agent's network read before
-        return [net(rows) for net in before_nets]
-
-    def after() -> list[th.Tensor]:
-        return critic(state, actions)
-
-    def timed(forward: Callable[[], list[th.Tensor]], grad: bool) -> float:
-        def run() -> None:
-            with th.set_grad_enabled(grad):
-                q_values = forward()
-            if grad:
-                th.stack([q.square().mean() for q in q_values]).sum().backward()
-
-        return median_ms(run, repeats=9)
-
-    return {label: (timed(before, grad), timed(after, grad)) for label, grad in (("fwd no_grad", False), ("fwd+bwd", True))}
-
-
-def joint_critic_section() -> None:
-    print("JointCritic (twin, [128, 128], 288 features per agent, 240 rows), median of 9: concatenated rows (before)")
-    print("against the shared joint-state product (after)")
-    print(f"{'agents':>6} {'pass':<12} {'before ms':>10} {'after ms':>9} {'ratio':>6}")
-    for n_agents in (2, 5, 20):
-        for label, (before, after) in time_joint_critic(n_agents).items():
-            print(f"{n_agents:>6} {label:<12} {before:>10.1f} {after:>9.1f} {after / before:>6.2f}", flush=True)
-
-
-SECTIONS = ("convs", "adam", "clwpo_update", "masac_encoder", "masac_update", "channels_last", "joint_critic")
+SECTIONS = ("convs", "adam", "clwpo_update", "masac_encoder", "masac_update", "channels_last")
 
 
 def main() -> None:
@@ -299,7 +256,6 @@ def main() -> None:
         "masac_encoder": masac_section,
         "masac_update": lambda: masac_update_section(args.n_updates, args.bf16),
         "channels_last": channels_last_section,
-        "joint_critic": joint_critic_section,
     }
     for name in args.sections:
         print()

@@ -268,17 +268,16 @@ def test_each_agent_has_its_own_critics(tmp_path) -> None:
     """Eq. 3-4's w_i: a critic network per agent; ``share_agent_params`` shares one (an id tells agents apart)."""
     model = tiny_model(seed=3)
     critic = model.policy.critic
-    # The first layers' weights are input-major, (in, agents, out) (SharedInputAgentLinear).
-    assert all(net[0].weight.shape[1] == 5 and not net[0].shared for net in critic.q_networks)
+    assert all(net[0].weight.shape[0] == 5 and not net[0].shared for net in critic.q_networks)
     shared = tiny_model(policy_kwargs={**TINY_CLWPO["policy_kwargs"], "share_agent_params": True})
-    assert all(net[0].weight.shape[1] == 1 for net in shared.policy.critic.q_networks)
+    assert all(net[0].weight.shape[0] == 1 for net in shared.policy.critic.q_networks)
     # Agent 2's Q reaches agent 2's weights only.
     state = th.randn(3, 5 * model.policy.representation.feature_dim)
     actions = th.nn.functional.one_hot(th.randint(0, 3, (3, 5)), 3).float()
     critic(state, actions)[0][:, 2].sum().backward()
     grad = critic.q_networks[0][0].weight.grad
-    assert grad is not None and bool(grad[:, 2].abs().sum() > 0)
-    assert float(grad[:, [0, 1, 3, 4]].abs().sum()) == 0.0
+    assert grad is not None and bool(grad[2].abs().sum() > 0)
+    assert float(grad[[0, 1, 3, 4]].abs().sum()) == 0.0
     model.learn(100)
     model.save(tmp_path / "clwpo")
     loaded = CLWPO.load(tmp_path / "clwpo", env=tiny_env())

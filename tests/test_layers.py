@@ -9,9 +9,8 @@ from torch import nn
 from sb3_clwpo.common import encoders
 from sb3_clwpo.common.distributions import CategoricalHead, TanhGaussianHead, make_action_head
 from sb3_clwpo.common.encoders import AgentGridCNN, AgentImageCNN, AgentMLPEncoder, make_agent_encoder
-from sb3_clwpo.common.layers import AgentConv2d, AgentLinear, AgentMLP, SharedInputAgentLinear
+from sb3_clwpo.common.layers import AgentConv2d, AgentLinear, AgentMLP
 from sb3_clwpo.common.policies import fused_optimizer_kwargs
-from sb3_clwpo.common.soft_actor_critic import JointCritic
 
 
 def test_agent_linear_equals_one_linear_per_agent() -> None:
@@ -23,44 +22,6 @@ def test_agent_linear_equals_one_linear_per_agent() -> None:
     for agent in range(3):
         expected = x[..., agent, :] @ layer.weight[agent] + layer.bias[agent]
         th.testing.assert_close(out[..., agent, :], expected)
-
-
-@pytest.mark.parametrize("shared", [False, True])
-def test_shared_input_agent_linear_is_agent_linear_on_the_joined_rows(shared: bool) -> None:
-    # Same seed, same weights (transposed to input-major); same outputs and gradients on [x, y_i] rows.
-    th.manual_seed(0)
-    reference = AgentLinear(3, 6 + 2, 5, shared)
-    th.manual_seed(0)
-    layer = SharedInputAgentLinear(3, 6, 2, 5, shared)
-    th.testing.assert_close(layer.weight.transpose(0, 1), reference.weight, rtol=0, atol=0)
-    th.testing.assert_close(layer.bias, reference.bias, rtol=0, atol=0)
-    x, y = th.randn(4, 6, requires_grad=True), th.randn(4, 3, 2, requires_grad=True)
-    rows = th.cat([x.unsqueeze(1).expand(-1, 3, -1), y], dim=-1)
-    out, expected = layer(x, y), reference(rows)
-    th.testing.assert_close(out, expected)
-    grads = th.autograd.grad(out.square().sum(), [x, y, layer.weight])
-    expected_grads = th.autograd.grad(expected.square().sum(), [x, y, reference.weight])
-    for got, want in zip(grads[:2], expected_grads[:2], strict=True):
-        th.testing.assert_close(got, want)
-    th.testing.assert_close(grads[2].transpose(0, 1), expected_grads[2])
-    with pytest.raises(ValueError, match="expects x"):
-        layer(x, y[:, :2])
-    # An agent-major weight (AgentLinear's, as saved before this layer) loads into the input-major one.
-    fresh = SharedInputAgentLinear(3, 6, 2, 5, shared)
-    fresh.load_state_dict(reference.state_dict())
-    th.testing.assert_close(fresh(x, y), expected)
-
-
-def test_joint_critic_is_the_per_agent_mlp_on_its_input_rows() -> None:
-    th.manual_seed(0)
-    references = [AgentMLP(4, 12 + 4 * 3 + 4, [8, 8], 3, layer_norm=True) for _ in range(2)]
-    th.manual_seed(0)
-    critic = JointCritic(4, 12, 3, 3, [8, 8], 2)
-    assert list(critic.state_dict()) == [f"q_networks.{m}.{key}" for m in range(2) for key in references[m].state_dict()]
-    state, actions = th.randn(5, 12), nn.functional.one_hot(th.randint(0, 3, (5, 4)), 3).float()
-    rows = critic.critic_input(state, actions, None)
-    for q_values, reference in zip(critic(state, actions), references, strict=True):
-        th.testing.assert_close(q_values, reference(rows))
 
 
 def test_agent_linear_shared_uses_one_weight() -> None:

@@ -85,34 +85,6 @@ def test_get_set_parameters_and_set_env(model_class, tiny_kwargs) -> None:
 
 
 @pytest.mark.parametrize("model_class", MODELS)
-def test_parameters_saved_with_agent_major_critics_load(model_class, tiny_kwargs) -> None:
-    # Before SharedInputAgentLinear the critics' first layers were AgentLinear, (n, in, out) weights and moments.
-    env = tiny_env()
-    model = model_class("CnnPolicy", env, seed=1, **tiny_kwargs(model_class))
-    model.learn(150)  # the critic optimizer has moments
-    params = model.get_parameters()
-    first_layers = [name for name in params["policy"] if name.startswith("critic") and name.endswith(".0.weight")]
-    assert first_layers and all(params["policy"][name].dim() == 3 for name in first_layers)
-    for name in first_layers:
-        params["policy"][name] = params["policy"][name].transpose(0, 1).contiguous()
-    optimizer = model.policy.critic_optimizer
-    positions = {id(p): i for i, p in enumerate(p for group in optimizer.param_groups for p in group["params"])}
-    moved = [positions[id(p)] for name, p in model.policy.critic.named_parameters() if name.endswith(".0.weight")]
-    saved_state = params["policy.critic_optimizer"]["state"]
-    for position in moved:
-        for key in ("exp_avg", "exp_avg_sq"):
-            saved_state[position][key] = saved_state[position][key].transpose(0, 1).contiguous()
-    other = model_class("CnnPolicy", env, seed=2, **tiny_kwargs(model_class))
-    other.set_parameters(params)
-    obs = env.reset()
-    np.testing.assert_array_equal(model.predict(obs, deterministic=True)[0], other.predict(obs, deterministic=True)[0])
-    for mine, theirs in zip(model.policy.critic.parameters(), other.policy.critic.parameters(), strict=True):
-        th.testing.assert_close(theirs, mine)
-        th.testing.assert_close(other.policy.critic_optimizer.state[theirs]["exp_avg"], optimizer.state[mine]["exp_avg"])
-    other.learn(60)  # Adam steps on the restored moments
-
-
-@pytest.mark.parametrize("model_class", MODELS)
 def test_replay_buffer_save_load_and_resume(model_class, tmp_path, tiny_kwargs) -> None:
     kwargs = tiny_kwargs(model_class)
     env = tiny_env()

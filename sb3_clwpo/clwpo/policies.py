@@ -18,7 +18,7 @@ from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
 
 from sb3_clwpo.clwpo.world_model import AgentState, LatentWorld, RepresentationModel, layer_norm_mlp
 from sb3_clwpo.common.distributions import ActionSample, CategoricalHead, make_action_head
-from sb3_clwpo.common.layers import AgentMLP, input_major_moments
+from sb3_clwpo.common.layers import AgentMLP
 from sb3_clwpo.common.policies import MultiAgentPolicy
 from sb3_clwpo.common.soft_actor_critic import JointCritic
 
@@ -135,7 +135,6 @@ class CLWPOPolicy(MultiAgentPolicy):
         self.teammate_optimizer = make(self.teammates.parameters(), lr)
         self.teammate_optimizer.register_load_state_dict_pre_hook(_one_adam_state_per_teammate)
         self.critic_optimizer = make(self.critic.parameters(), lr)
-        self.critic_optimizer.register_load_state_dict_pre_hook(input_major_moments)  # saves with agent-major critics
         self.actor_optimizer = make(self.actor.parameters(), lr)
         self.value_optimizer = make(self.value.parameters(), lr)
 

@@ -8,19 +8,9 @@ agent axis into the batch.
 """
 
 import math
-from typing import Any
 
 import torch as th
 from torch import nn
-
-
-def _init_agent_weights(weight: th.Tensor, bias: th.Tensor) -> None:
-    """nn.Linear's initialisation of each agent's slice of an agent-major ``(n_weights, in, out)`` weight."""
-    with th.no_grad():
-        bound = 1.0 / math.sqrt(weight.shape[1])
-        for idx in range(weight.shape[0]):
-            nn.init.kaiming_uniform_(weight[idx].T, a=math.sqrt(5))
-        nn.init.uniform_(bias, -bound, bound)
 
 
 class AgentLinear(nn.Module):
@@ -42,7 +32,11 @@ class AgentLinear(nn.Module):
         self.reset_parameters()
 
     def reset_parameters(self) -> None:
-        _init_agent_weights(self.weight, self.bias)
+        # Same scheme as nn.Linear, applied to each agent's slice.
+        bound = 1.0 / math.sqrt(self.in_features)
+        for idx in range(self.weight.shape[0]):
+            nn.init.kaiming_uniform_(self.weight[idx].T, a=math.sqrt(5))
+        nn.init.uniform_(self.bias, -bound, bound)
 
     def forward(self, x: th.Tensor) -> th.Tensor:
         if x.shape[-2] != self.n_agents:
@@ -53,81 +47,6 @@ class AgentLinear(nn.Module):
 
     def extra_repr(self) -> str:
         return f"n_agents={self.n_agents}, in={self.in_features}, out={self.out_features}, shared={self.shared}"
-
-
-class SharedInputAgentLinear(nn.Module):
-    """
-    ``AgentLinear`` on rows ``[x, y_i]`` whose first part ``x`` every agent shares:
-    ``(x (..., shared_in), y (..., n_agents, agent_in)) -> (..., n_agents, out)``.
-
-    The shared part is one ``(shared_in, n_agents * out)`` product rather than ``n_agents`` products of a copy of ``x``
-    each, so the weight is stored input-major, ``(shared_in + agent_in, n_weights, out)``. Centralised critics read
-    every agent's features this way (``JointCritic``): over 20 agents' features their forward and backward pass took
-    0.66x the time of ``AgentLinear`` on the concatenated rows (``benchmarks/update_kernels.py --sections
-    joint_critic``). The same seed draws the same weights as ``AgentLinear``, and its saved agent-major weights load.
-
-    :param n_agents: Number of agents (the second-to-last axis of ``y``)
-    :param shared_in: Size of the shared input ``x``
-    :param agent_in: Size of each agent's own input ``y_i``
-    :param out_features: Output size per agent
-    :param shared: One weight for all agents instead of one per agent
-    """
-
-    def __init__(self, n_agents: int, shared_in: int, agent_in: int, out_features: int, shared: bool = False) -> None:
-        super().__init__()
-        self.n_agents, self.shared_in, self.agent_in, self.out_features = n_agents, shared_in, agent_in, out_features
-        self.shared = shared
-        n_weights = 1 if shared else n_agents
-        self.weight = nn.Parameter(th.empty(shared_in + agent_in, n_weights, out_features))
-        self.bias = nn.Parameter(th.empty(n_weights, out_features))
-        self.reset_parameters()
-        self.register_load_state_dict_pre_hook(_input_major_weight)
-
-    def reset_parameters(self) -> None:
-        # Drawn in AgentLinear's agent-major layout, so that a seed gives the same network either way.
-        agent_major = th.empty(self.weight.shape[1], self.weight.shape[0], self.out_features)
-        _init_agent_weights(agent_major, self.bias)
-        with th.no_grad():
-            self.weight.copy_(agent_major.transpose(0, 1))
-
-    def forward(self, x: th.Tensor, y: th.Tensor) -> th.Tensor:
-        if y.shape[-2:] != (self.n_agents, self.agent_in) or x.shape[-1] != self.shared_in:
-            raise ValueError(
-                f"SharedInputAgentLinear expects x (..., {self.shared_in}) and y (..., {self.n_agents}, {self.agent_in}), "
-                f"got {tuple(x.shape)} and {tuple(y.shape)}."
-            )
-        n_weights = self.weight.shape[1]
-        shared_part = x @ self.weight[: self.shared_in].reshape(self.shared_in, n_weights * self.out_features)
-        agent_weight = self.weight[self.shared_in :]
-        own = y @ agent_weight[:, 0] if self.shared else th.einsum("...ni,ino->...no", y, agent_weight)
-        return shared_part.unflatten(-1, (n_weights, self.out_features)) + own + self.bias
-
-    def extra_repr(self) -> str:
-        return (
-            f"n_agents={self.n_agents}, shared_in={self.shared_in}, agent_in={self.agent_in}, out={self.out_features}, "
-            f"shared={self.shared}"
-        )
-
-
-def _input_major_weight(module: SharedInputAgentLinear, state_dict: dict[str, Any], prefix: str, *args: Any) -> None:
-    """Load an agent-major ``(n_weights, in, out)`` weight (``AgentLinear``'s, saved before this layer existed)."""
-    saved = state_dict.get(f"{prefix}weight")
-    if saved is not None and saved.shape == module.weight.transpose(0, 1).shape != module.weight.shape:
-        state_dict[f"{prefix}weight"] = saved.transpose(0, 1).contiguous()
-
-
-def input_major_moments(optimizer: th.optim.Optimizer, state_dict: dict[str, Any]) -> None:
-    """
-    Optimizer-side ``_input_major_weight``: moments saved for an agent-major weight are transposed to the parameter's
-    input-major layout (register with ``optimizer.register_load_state_dict_pre_hook``).
-    """
-    params = [param for group in optimizer.param_groups for param in group["params"]]
-    saved_ids = [idx for group in state_dict["param_groups"] for idx in group["params"]]
-    for param, idx in zip(params, saved_ids, strict=False):
-        for key, value in state_dict["state"].get(idx, {}).items():
-            is_tensor = isinstance(value, th.Tensor) and value.dim() == 3 == param.dim()
-            if is_tensor and value.shape != param.shape and value.transpose(0, 1).shape == param.shape:
-                state_dict["state"][idx][key] = value.transpose(0, 1).contiguous()
 
 
 class AgentMLP(nn.Sequential):

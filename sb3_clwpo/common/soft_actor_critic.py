@@ -19,7 +19,7 @@ import torch as th
 from torch import nn
 
 from sb3_clwpo.common.distributions import ActionHead, ActionSample, CategoricalHead
-from sb3_clwpo.common.layers import AgentMLP, SharedInputAgentLinear
+from sb3_clwpo.common.layers import AgentMLP
 from sb3_clwpo.common.masking import masked_mean
 
 
@@ -54,59 +54,31 @@ class JointCritic(nn.Module):
     ) -> None:
         super().__init__()
         self.n_agents, self.action_dim = n_agents, action_dim
-        agent_in = n_agents * action_dim + n_agents
-
-        def q_network() -> nn.Sequential:
-            # AgentMLP's layers and names on the rows [state, actions_i, id_i], its first layer reading the joint
-            # state once for all agents instead of a copy per agent.
-            if not net_arch:
-                return nn.Sequential(SharedInputAgentLinear(n_agents, state_dim, agent_in, n_q, shared))
-            first = SharedInputAgentLinear(n_agents, state_dim, agent_in, net_arch[0], shared)
-            rest = AgentMLP(n_agents, net_arch[0], net_arch[1:], n_q, shared=shared, layer_norm=True)
-            return nn.Sequential(first, nn.LayerNorm(net_arch[0]), nn.ReLU(), *rest)
-
-        self.q_networks = nn.ModuleList([q_network() for _ in range(n_critics)])
+        in_features = state_dim + n_agents * action_dim + n_agents
+        self.q_networks = nn.ModuleList(
+            [AgentMLP(n_agents, in_features, net_arch, n_q, shared=shared, layer_norm=True) for _ in range(n_critics)]
+        )
         self.register_buffer("eye", th.eye(n_agents), persistent=False)
-
-    def agent_input(self, actions: th.Tensor, own_actions: th.Tensor | None, dtype: th.dtype) -> th.Tensor:
-        """
-        Each agent's part of its input row: its teammates' actions and its one-hot id.
-
-        :param actions: ``(B, n, A)`` encoded joint action (the teammates' actions for each agent)
-        :param own_actions: ``(B, n, A)`` each agent's own action for its own slot, or None (zeros)
-        :param dtype: dtype of the result (the joint state's)
-        :return: ``(B, n, n * A + n)``
-        """
-        batch = actions.shape[0]
-        eye = self.eye.to(actions.dtype)
-        per_agent = actions.unsqueeze(1) * (1.0 - eye).unsqueeze(-1)  # (B, i, j, A): teammates j of agent i
-        if own_actions is not None:
-            per_agent = per_agent + own_actions.unsqueeze(2) * eye.unsqueeze(-1)
-        ids = self.eye.to(dtype).expand(batch, -1, -1)
-        return th.cat([per_agent.reshape(batch, self.n_agents, -1).to(dtype), ids], dim=-1)
 
     def critic_input(self, state: th.Tensor, actions: th.Tensor, own_actions: th.Tensor | None) -> th.Tensor:
         """
-        Agent ``i``'s whole input row ``[state, actions_i, id_i]``, what each critic reads (``forward`` never builds it).
-
         :param state: ``(B, D)`` joint state
         :param actions: ``(B, n, A)`` encoded joint action (the teammates' actions for each agent)
         :param own_actions: ``(B, n, A)`` each agent's own action for its own slot, or None (zeros)
         :return: ``(B, n, D + n * A + n)`` one input row per agent
         """
-        joint = state.unsqueeze(1).expand(state.shape[0], self.n_agents, -1)
-        return th.cat([joint, self.agent_input(actions, own_actions, state.dtype)], dim=-1)
+        batch = state.shape[0]
+        eye = self.eye.to(actions.dtype)
+        per_agent = actions.unsqueeze(1) * (1.0 - eye).unsqueeze(-1)  # (B, i, j, A): teammates j of agent i
+        if own_actions is not None:
+            per_agent = per_agent + own_actions.unsqueeze(2) * eye.unsqueeze(-1)
+        joint = state.unsqueeze(1).expand(batch, self.n_agents, -1)
+        ids = self.eye.to(state.dtype).expand(batch, -1, -1)
+        return th.cat([joint, per_agent.reshape(batch, self.n_agents, -1).to(state.dtype), ids], dim=-1)
 
     def forward(self, state: th.Tensor, actions: th.Tensor, own_actions: th.Tensor | None = None) -> list[th.Tensor]:
-        agent_part = self.agent_input(actions, own_actions, state.dtype)
-        outputs = []
-        for q in self.q_networks:
-            first, *rest = q.children()
-            x = first(state, agent_part)
-            for layer in rest:
-                x = layer(x)
-            outputs.append(x)
-        return outputs
+        x = self.critic_input(state, actions, own_actions)
+        return [q(x) for q in self.q_networks]
 
 
 def soft_state_value(

@@ -14,7 +14,7 @@ from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
 
 from sb3_clwpo.common.distributions import ActionSample, CategoricalHead, make_action_head
 from sb3_clwpo.common.encoders import make_agent_encoder
-from sb3_clwpo.common.layers import AgentMLP, input_major_moments
+from sb3_clwpo.common.layers import AgentMLP
 from sb3_clwpo.common.policies import MultiAgentPolicy
 from sb3_clwpo.common.soft_actor_critic import JointCritic
 
@@ -84,7 +84,6 @@ class MASACPolicy(MultiAgentPolicy):
         # The encoder learns from the critic loss only (the actor sees detached features), as in SAC-AE / DrQ.
         critic_params = [*self.encoder.parameters(), *self.critic.parameters()]
         self.critic_optimizer = self.optimizer_class(critic_params, lr=lr_schedule(1), **self.optimizer_kwargs)  # type: ignore[call-arg]
-        self.critic_optimizer.register_load_state_dict_pre_hook(input_major_moments)  # saves with agent-major critics
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()
