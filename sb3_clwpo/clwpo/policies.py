@@ -110,7 +110,7 @@ class CLWPOPolicy(MultiAgentPolicy):
         self.actor = AgentMLP(n, feature_dim, self.net_arch, self.head.n_outputs, shared=shared, layer_norm=True)
         # The model of teammate j (Eq. 8-9) is network j, used by every agent i != j. Agent i's own models pi_hat_{i->j}
         # of the paper would be n - 1 copies of each: trained on the same (f^j, a^j) with the same loss, they differ
-        # only in their initialisation, and their n^2 networks made a 20-agent update 8x a 5-agent one.
+        # only in their initialisation, and their n^2 networks took 16-19% of a 20-agent update (docs/departures.md).
         self.teammates = AgentMLP(n, feature_dim, self.net_arch, self.head.n_outputs, layer_norm=True)
         self.register_load_state_dict_pre_hook(_one_model_per_teammate)
         n_q = self.head.n_actions if isinstance(self.head, CategoricalHead) else 1
