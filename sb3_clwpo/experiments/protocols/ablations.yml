@@ -9,13 +9,12 @@
 #     python -m sb3_clwpo.experiments table --log-folder benchmarks/results/ablations --at 100,200,300
 #     python -m sb3_clwpo.experiments plot --log-folder benchmarks/results/ablations --out benchmarks/results/ablations
 #
-# Size: 8 arms x 2 seeds x 300 team episodes = 16 runs. CLWPO took 1081 s for 1000 pistonball_5 episodes
-# (seed 0, Intel Xeon with AMX, bf16) and its first 300 episodes are its slowest (long episodes, about
-# 60% of a run's env steps): about 10-15 min per run with bf16, so about 3-4 hours in all; fp32 CPUs
-# (no AVX512-BF16) take about twice that. seq_len 32 and rec_obs cost more per update, k = 2 and
-# MASAC only less. 300 episodes is where the `cpu` protocol's runs separate (pistonball_5's 31-step
-# target fell at episodes 163-255 for every algorithm that reached it), not the paper's 2K: this is a
-# screen of the ablations, not a reproduction of Fig. 5's asymptotes.
+# Size: 8 arms x 2 seeds x 300 team episodes = 16 runs. The default arm's seed 0 took 606 s of training (73272 env
+# steps; AMD EPYC, AVX2 only, fp32, 2 threads, session 33), so about 10 min per run and 2.5-3 hours in all on such a
+# CPU; bf16 CPUs (AVX512-BF16, AMX) take less. seq_len 32 and rec_obs cost more per update, k = 2 and MASAC only
+# less. 300 episodes is where the `cpu` protocol's runs separate (pistonball_5's 31-step target fell at episodes
+# 68-255 for every algorithm that reached it), not the paper's 2K: this is a screen of the ablations, not a
+# reproduction of Fig. 5's asymptotes.
 episodes: 300
 seeds: [0, 1]
 algos: [clwpo, clwpo_seq_len_8, clwpo_seq_len_32, clwpo_k_2, clwpo_k_10, clwpo_image, clwpo_masac, clwpo_rec_obs]
