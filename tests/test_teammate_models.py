@@ -20,10 +20,10 @@ def _features(model: CLWPO, rows: int = 6) -> th.Tensor:
 
 
 def test_one_network_per_teammate() -> None:
-    policy = _model().policy
-    n = policy.n_agents
+    model = _model()
+    policy, n = model.policy, model.n_agents
     assert all(layer.weight.shape[0] == n for layer in policy.teammates if hasattr(layer, "n_agents"))
-    features = _features(_model())
+    features = _features(model)
     # Every agent reads the same model of j: the pairwise call repeats the per-teammate one along agent i.
     per_mate = policy.teammate_params(features)
     pairwise = policy.teammate_params(features.unsqueeze(-3).expand(-1, n, -1, -1))
