@@ -16,12 +16,14 @@ Run it alone on the machine.
 """
 
 import argparse
+import collections
 import sys
 import time
 from typing import Any
 
 import torch as th
 from throughput import cpu_description, cpu_ticks, steal_report  # benchmarks/ is the script's folder, so it is on sys.path
+from update_phases import timed
 
 from sb3_clwpo import CLWPO, MASAC, make_vec_env
 from sb3_clwpo.experiments.config import parse_overrides
@@ -42,19 +44,13 @@ def env_steps_per_second(
     settings = {"buffer_size": 5_000, "learning_starts": learning_starts * n_agents, "seed": 0, **overrides}
     model = ALGOS[algo]("CnnPolicy", env, **settings)
     model.learn((learning_starts + 20) * n_agents)  # random play, then the first updates (allocations, kernels)
-    train, train_seconds = model.train, [0.0]
-
-    def timed_train(*args: Any, **kwargs: Any) -> None:
-        start = time.perf_counter()
-        train(*args, **kwargs)
-        train_seconds[0] += time.perf_counter() - start
-
-    model.train = timed_train
+    totals: dict[str, float] = collections.defaultdict(float)
+    model.train = timed(model.train, totals, "train")
     start_steps, start = model.num_timesteps, time.perf_counter()
     model.learn(measure * n_agents, reset_num_timesteps=False)
     seconds = time.perf_counter() - start
     env.close()
-    return (model.num_timesteps - start_steps) / n_agents / seconds, train_seconds[0] / seconds
+    return (model.num_timesteps - start_steps) / n_agents / seconds, totals["train"] / seconds
 
 
 def main() -> None:
