@@ -248,6 +248,12 @@ def _kept_pairs(n: int) -> th.Tensor:
     return th.tensor([((j + 1) % n) * n + j for j in range(n)])
 
 
+def _is_per_pair(saved: th.Tensor, current: th.Tensor, n: int) -> bool:
+    """Whether ``saved`` is the per-pair (``n^2`` rows) version of an agent-batched ``current`` (``n`` rows)."""
+    # Only the agent-batched weights and biases have an agent axis; LayerNorm's are per unit (1-D).
+    return n > 1 and current.dim() > 1 and current.shape[0] == n and saved.shape == (n * n, *current.shape[1:])
+
+
 def _one_model_per_teammate(module: "CLWPOPolicy", state_dict: dict[str, Any], prefix: str, *args: Any) -> None:
     """
     Load a policy saved with one teammate model per pair (0.2.0a0): keep agent ``(j + 1) % n``'s model of each ``j``.
@@ -257,8 +263,7 @@ def _one_model_per_teammate(module: "CLWPOPolicy", state_dict: dict[str, Any], p
     n = module.n_agents
     for name, tensor in module.teammates.state_dict().items():
         saved = state_dict.get(f"{prefix}teammates.{name}")
-        # Only the agent-batched weights and biases have an agent axis; LayerNorm's are per unit.
-        if saved is not None and n > 1 and tensor.shape[0] == n and saved.shape[0] == n * n and saved.dim() == tensor.dim():
+        if saved is not None and _is_per_pair(saved, tensor, n):
             state_dict[f"{prefix}teammates.{name}"] = saved[_kept_pairs(n)]
 
 
@@ -267,9 +272,9 @@ def _one_adam_state_per_teammate(optimizer: th.optim.Optimizer, state_dict: dict
     params = [param for group in optimizer.param_groups for param in group["params"]]
     saved_ids = [idx for group in state_dict["param_groups"] for idx in group["params"]]
     for param, idx in zip(params, saved_ids, strict=False):
-        n = param.shape[0] if param.dim() > 1 else 0  # agent-batched weights and biases only
+        n = param.shape[0]  # the number of agents, for the agent-batched parameters _is_per_pair accepts
         for key, value in state_dict["state"].get(idx, {}).items():
-            if n > 1 and isinstance(value, th.Tensor) and value.shape == (n * n, *param.shape[1:]):
+            if isinstance(value, th.Tensor) and _is_per_pair(value, param, n):
                 state_dict["state"][idx][key] = value[_kept_pairs(n)]
 
 
