@@ -19,6 +19,10 @@ Two kernel choices of the fp32 update on CPU, each against what it replaced, the
 6. ``channels_last`` inputs against the default layout for the convolutions that all agents share: a shared-weight
    encoder's (``share_agent_params``, agents folded into the batch) and the pixel decoder's transposed ones
    (``ObservationDecoder``: MAMBA, CLWPO-rec_obs), forward and backward.
+7. The encoders' input frames: a channels_last copy of each agent's uint8 frames, then a float32 product that
+   autocast casts again (before), against a cast straight to the convolutions' dtype, scaled there, then
+   channels_last (after); one CLWPO update per task and one MASAC update on pistonball_5, alternating, in fp32 and
+   (CPUs with native bf16) under bf16 autocast.
 
     python benchmarks/update_kernels.py | tee benchmarks/results/update_kernels.txt
     python benchmarks/update_kernels.py --sections convs clwpo_update masac_update --bf16 \\
@@ -43,7 +47,8 @@ from update_phases import warm_model
 from sb3_clwpo import CLWPO, MASAC, make_vec_env
 from sb3_clwpo.clwpo.world_model import ObservationDecoder
 from sb3_clwpo.common import encoders
-from sb3_clwpo.common.encoders import AgentImageCNN
+from sb3_clwpo.common.encoders import AgentImageCNN, _AgentConvEncoder
+from sb3_clwpo.common.layers import AgentConv2d
 from sb3_clwpo.common.precision import autocast, bf16_supported
 
 GROUPED = 10**9  # a PER_AGENT_CONV_MIN_BATCH that no batch reaches: always the grouped call
@@ -234,7 +239,43 @@ def channels_last_section() -> None:
         print(f"{label:<44} {times[0]:>11.1f} {times[1]:>17.1f} {times[1] / times[0]:>6.2f}", flush=True)
 
 
-SECTIONS = ("convs", "adam", "clwpo_update", "masac_encoder", "masac_update", "channels_last")
+def _scaled_before(self: _AgentConvEncoder, obs: th.Tensor) -> th.Tensor:
+    return (obs * self.scale).float()
+
+
+def _agent_conv_features_before(self: _AgentConvEncoder, obs: th.Tensor, agent: int) -> th.Tensor:
+    x = self._scaled(obs.contiguous(memory_format=th.channels_last))
+    for module in self.convs:
+        x = module.agent_forward(x, agent) if isinstance(module, AgentConv2d) else module(x)
+    return x.flatten(1)
+
+
+FRAMES_AFTER = (_AgentConvEncoder._scaled, _AgentConvEncoder._agent_conv_features)
+
+
+def frames_setting(after: bool) -> None:
+    """The encoders' input path before (section 7's docstring) or after, on the class, for every model."""
+    scaled, agent_conv_features = FRAMES_AFTER if after else (_scaled_before, _agent_conv_features_before)
+    _AgentConvEncoder._scaled, _AgentConvEncoder._agent_conv_features = scaled, agent_conv_features  # type: ignore[method-assign]
+
+
+def frames_section(tasks: list[str], n_updates: int) -> None:
+    precisions = [False, True] if bf16_supported(th.device("cpu")) else [False]
+    print(f"One update before and after the input frames' change, median of {n_updates} each, alternating:")
+    print(f"{'update':<32} {'before s':>9} {'after s':>8} {'ratio':>6}")
+    before, after = (functools.partial(frames_setting, is_after) for is_after in (False, True))
+    for bf16 in precisions:
+        cases = [(CLWPO, task) for task in tasks] + [(MASAC, "pistonball_5")]
+        for algo_class, task in cases:
+            model = warm_model(task, learning_starts=800, mixed_precision=bf16, algo_class=algo_class)
+            row = alternate_updates(model, before, after, n_updates)
+            frames_setting(True)
+            label = f"{algo_class.__name__} {task} {'bf16' if bf16 else 'fp32'}"
+            print(f"{label:<32} {row}", flush=True)
+            model.get_env().close()
+
+
+SECTIONS = ("convs", "adam", "clwpo_update", "masac_encoder", "masac_update", "channels_last", "frames")
 
 
 def main() -> None:
@@ -256,6 +297,7 @@ def main() -> None:
         "masac_encoder": masac_section,
         "masac_update": lambda: masac_update_section(args.n_updates, args.bf16),
         "channels_last": channels_last_section,
+        "frames": lambda: frames_section(args.tasks, args.n_updates),
     }
     for name in args.sections:
         print()

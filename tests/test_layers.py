@@ -109,6 +109,26 @@ def test_per_agent_convs_start_at_a_larger_batch_under_bf16_autocast() -> None:
     assert not encoders._per_agent_convs(10**6, th.device("meta"))
 
 
+def test_frames_are_scaled_in_the_dtype_the_convolutions_run_in() -> None:
+    """uint8 frames become obs / 255 in float32, or in bf16 under autocast; float inputs are never scaled in place."""
+    encoder = AgentImageCNN(spaces.Box(0, 255, (2, 36, 36), np.uint8), 2, 16)
+    frames = th.arange(256, dtype=th.uint8).repeat(4)  # every uint8 value
+    reference = frames.double() / 255.0
+    scaled = encoder._scaled(frames)
+    assert scaled.dtype == th.float32
+    th.testing.assert_close(scaled.double(), reference, rtol=2**-23, atol=0.0)
+    with th.autocast("cpu", dtype=th.bfloat16):
+        scaled = encoder._scaled(frames)
+    assert scaled.dtype == th.bfloat16
+    th.testing.assert_close(scaled.double(), reference, rtol=2**-8, atol=0.0)  # half a bf16 step plus float32's
+    grid = AgentGridCNN(spaces.Box(0.0, 20.0, (3, 7, 7), np.float32), 2, 16)
+    values = th.rand(3, 7, 7) * 20.0
+    original = values.clone()
+    with th.autocast("cpu", dtype=th.bfloat16):
+        assert grid._scaled(values).dtype == th.bfloat16
+    assert grid._scaled(values) is not values and th.equal(values, original)
+
+
 def test_shared_encoder_features_do_not_depend_on_the_batch_layout() -> None:
     """Training batches of a shared-weight encoder run in channels_last: the same features as one frame at a time."""
     th.manual_seed(0)

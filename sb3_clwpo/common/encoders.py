@@ -90,28 +90,34 @@ class _AgentConvEncoder(AgentEncoder):
         if not self.shared and _per_agent_convs(batch, obs.device):
             return th.stack([self._agent_conv_features(obs[:, agent], agent) for agent in range(self.n_agents)], dim=1)
         if self.shared:
-            x = obs.reshape(batch * self.n_agents, channels, height, width)
+            x = self._scaled(obs.reshape(batch * self.n_agents, channels, height, width))
             if batch >= PER_AGENT_CONV_MIN_BATCH:
                 # One convolution for all agents: on training batches channels_last ran it forward and backward in
                 # 0.43-0.70x the time of the default layout (64-256 frames per agent, benchmarks/update_kernels.py).
                 x = x.contiguous(memory_format=th.channels_last)
         else:
-            x = obs.reshape(batch, self.n_agents * channels, height, width)
-        x = self.convs(self._scaled(x))
+            x = self._scaled(obs.reshape(batch, self.n_agents * channels, height, width))
+        x = self.convs(x)
         # Grouped output channels are agent-major, so this reshape separates agents in both cases.
         return x.reshape(batch, self.n_agents, -1)
 
     def _agent_conv_features(self, obs: th.Tensor, agent: int) -> th.Tensor:
         """One agent's convolutions on its ``(B, C, H, W)`` frames, flattened: ``(B, n_flat)``."""
-        # Into channels_last before scaling: the copy moves uint8 frames, a quarter of the bytes of float ones.
-        x = self._scaled(obs.contiguous(memory_format=th.channels_last))
+        # Scaled first, then into channels_last: the scaling's cast gathers the agent's strided frames into a dense
+        # tensor, whose layout change is fast, while a channels_last copy of the strided uint8 slice (2 channels) was
+        # the slowest step of the encoder's input (benchmarks/results/update_kernels_frames.txt).
+        x = self._scaled(obs).contiguous(memory_format=th.channels_last)
         for module in self.convs:
             x = module.agent_forward(x, agent) if isinstance(module, AgentConv2d) else module(x)
         return x.flatten(1)
 
     def _scaled(self, obs: th.Tensor) -> th.Tensor:
-        # One pass for uint8 frames: the product of a uint8 tensor and a Python float is computed in float32.
-        return (obs * self.scale).float()
+        # Cast straight to the dtype the convolutions run in (bf16 under autocast) and scaled there, rather than a
+        # float32 product that autocast casts again: one pass fewer over the frames, and the same values (uint8 to
+        # float is exact, and bf16 arithmetic takes the product in float32 before rounding, as the cast did).
+        device_type = obs.device.type
+        dtype = th.get_autocast_dtype(device_type) if th.is_autocast_enabled(device_type) else th.float32
+        return obs.to(dtype) * self.scale
 
     def forward(self, obs: th.Tensor) -> th.Tensor:
         lead = obs.shape[:-4]
