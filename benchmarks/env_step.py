@@ -1,10 +1,14 @@
 """
-Env steps per second of ``make_vec_env``'s pipeline, with the registry's envs against PettingZoo's ``parallel_env``.
+Env steps per second of ``make_vec_env``'s pipeline against PettingZoo's ``parallel_env`` and SuperSuit's wrappers.
 
-The registry builds each task as PettingZoo's ``parallel_env`` does, except that ``aec_to_parallel`` no longer
-renders the observation it drops at each agent's step (``common/tasks.py``, ``LastWithoutObservation``). Both run
-here in one process, interleaved, on 4 copies of each task with 64x64 grayscale frames, 2 stacked, and the same
-random actions: the pipeline every algorithm and SB3 PPO's parameter sharing share.
+Two fixes, each of the frame that PettingZoo's ``aec_to_parallel`` computes and drops before each agent's step:
+the registry builds each task as PettingZoo's ``parallel_env`` does but without rendering that frame
+(``common/tasks.py``, ``LastWithoutObservation``), and ``make_vec_env`` does the same for the converter through
+which SuperSuit runs its observation wrappers (colour reduction, resize, dtype) on a ``ParallelEnv``
+(``without_dropped_frames``). Three pipelines run here in one process, interleaved, on 4 copies of each task with
+64x64 grayscale frames, 2 stacked, and the same random actions: PettingZoo's ``parallel_env`` under SuperSuit's
+wrappers as they are, the registry's env under them, and ``make_vec_env`` with both fixes (what every algorithm
+runs on; the experiments' and the benchmarks' SB3 PPO have both fixes too).
 
     python benchmarks/env_step.py | tee benchmarks/results/env_step.txt
 
@@ -23,6 +27,7 @@ from pettingzoo.utils.env import ParallelEnv
 from throughput import cpu_description, cpu_ticks, steal_report  # benchmarks/ is the script's folder, so it is on sys.path
 
 from sb3_clwpo import make_vec_env
+from sb3_clwpo.common import env_util
 from sb3_clwpo.common.tasks import PIXEL_RENDER_MODE
 
 # PettingZoo's own parallel_env with the registry's settings (what the registry rebuilds without the dropped frame).
@@ -34,8 +39,14 @@ PLAIN: dict[str, Callable[..., ParallelEnv]] = {
 }
 
 
-def agent_steps_per_second(task: str | Callable[..., ParallelEnv], steps: int) -> float:
-    env = make_vec_env(task, n_envs=4, seed=0, frame_stack=2, image_size=64)
+def agent_steps_per_second(task: str | Callable[..., ParallelEnv], steps: int, wrapper_fix: bool = True) -> float:
+    fix = env_util.without_dropped_frames
+    if not wrapper_fix:  # SuperSuit's converter as it is
+        env_util.without_dropped_frames = lambda env: env
+    try:
+        env = make_vec_env(task, n_envs=4, seed=0, frame_stack=2, image_size=64)
+    finally:
+        env_util.without_dropped_frames = fix
     env.reset()
     actions = np.random.default_rng(0).integers(0, 3, (steps, env.num_envs))
     start = time.perf_counter()
@@ -54,14 +65,15 @@ def main() -> None:
     start_ticks = cpu_ticks()
     print(f"machine: {cpu_description()}, torch {th.__version__}")
     print(f"{args.steps} vector steps of 4 copies per measurement, {args.repeats} interleaved repeats, median")
-    print("task             | agent-steps/s PettingZoo parallel_env | registry | ratio")
+    print("agent-steps/s   | PettingZoo + SuperSuit | registry + SuperSuit | make_vec_env | / first | / second")
     for task, plain in PLAIN.items():
-        rates: dict[str, list[float]] = {"plain": [], "registry": []}
+        pipelines = {"plain": (plain, False), "registry": (task, False), "make_vec_env": (task, True)}
+        rates: dict[str, list[float]] = {name: [] for name in pipelines}
         for _ in range(args.repeats):
-            rates["plain"].append(agent_steps_per_second(plain, args.steps))
-            rates["registry"].append(agent_steps_per_second(task, args.steps))
-        before, after = (statistics.median(rates[key]) for key in ("plain", "registry"))
-        print(f"{task:16s} | {before:37.1f} | {after:8.1f} | {after / before:5.2f}")
+            for name, (factory, wrapper_fix) in pipelines.items():
+                rates[name].append(agent_steps_per_second(factory, args.steps, wrapper_fix))
+        first, second, ours = (statistics.median(rates[name]) for name in pipelines)
+        print(f"{task:16s}| {first:22.1f} | {second:20.1f} | {ours:12.1f} | {ours / first:7.2f} | {ours / second:8.2f}")
     print(steal_report(start_ticks))
 
 

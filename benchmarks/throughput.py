@@ -34,6 +34,7 @@ from stable_baselines3.common.utils import set_random_seed
 from stable_baselines3.common.vec_env import VecMonitor
 
 from sb3_clwpo import CLWPO, MAMBA, MAPPO, MASAC, make_vec_env
+from sb3_clwpo.common.env_util import _preprocess
 from sb3_clwpo.common.tasks import TASKS
 from sb3_clwpo.experiments.config import parse_overrides, read_hyperparams, resolve_hyperparams, split_hyperparams
 from sb3_clwpo.experiments.sweep import load_sweep
@@ -43,12 +44,9 @@ TASK = "pistonball_5"
 
 def ppo_env(n_envs: int, frame_stack: int, image_size: int, seed: int) -> Any:
     """The SuperSuit parameter-sharing pipeline of SB3 users: one shared policy over all agents."""
-    env = TASKS[TASK]()
-    env = ss.color_reduction_v0(env, "full")
-    env = ss.resize_v1(env, image_size, image_size)
-    env = ss.dtype_v0(env, np.uint8)
-    if frame_stack > 1:
-        env = ss.frame_stack_v1(env, frame_stack)
+    # SuperSuit's colour reduction, resize, dtype and frame stack, through the same preprocessing function as
+    # make_vec_env, so that PPO steps the same env pipeline at the same speed as the package's algorithms.
+    env = _preprocess(TASKS[TASK](), image_size, grayscale=True, frame_stack=frame_stack)
     venv = ss.pettingzoo_env_to_vec_env_v1(env)
     venv = ss.concat_vec_envs_v1(venv, n_envs, num_cpus=0, base_class="stable_baselines3")
     venv = VecMonitor(venv)

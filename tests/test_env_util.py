@@ -5,6 +5,7 @@ from typing import Any
 import gymnasium
 import numpy as np
 import pytest
+import supersuit as ss
 from gymnasium import spaces
 from pettingzoo.butterfly import pistonball_v6
 from pettingzoo.utils.env import ParallelEnv
@@ -168,3 +169,49 @@ def test_pixel_observations_follow_the_game(task: str) -> None:
     # The bug this guards against: PettingZoo's default render_mode=None freezes the observations.
     frozen = _pixels_changed_per_step(make_vec_env(task, n_envs=1, seed=0, image_size=36, render_mode=None))
     assert frozen[1:] == [0] * (len(frozen) - 1)
+
+
+@pytest.mark.parametrize("task", ["pistonball_5", "cooperative_pong"])
+def test_image_wrappers_observe_each_agent_once_per_step(task: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The pipeline's frames equal SuperSuit's own chain, with each wrapper's work done once per agent and step."""
+    from supersuit.lambda_wrappers.observation_lambda import aec_observation_lambda
+
+    from sb3_clwpo.common.agent_exits import KeepDepartedAgents
+    from sb3_clwpo.common.env_util import _preprocess
+    from sb3_clwpo.common.tasks import TASKS
+
+    calls = [0]
+    modify = aec_observation_lambda._modify_observation
+
+    def counted(self: Any, agent: str, observation: Any) -> Any:
+        calls[0] += 1
+        return modify(self, agent, observation)
+
+    monkeypatch.setattr(aec_observation_lambda, "_modify_observation", counted)
+
+    def supersuit_chain(env: ParallelEnv) -> ParallelEnv:  # what _preprocess wraps, as SuperSuit alone runs it
+        env = ss.dtype_v0(ss.resize_v1(ss.color_reduction_v0(env, "full"), 32, 32), np.uint8)
+        return ss.frame_stack_v1(env, 2)
+
+    def play(env: ParallelEnv) -> tuple[list[Any], int]:
+        calls[0] = 0
+        rng = np.random.default_rng(0)
+        record: list[Any] = [env.reset(seed=3)[0]]
+        for _ in range(25):  # across the end of the 20-cycle episode
+            record.append(env.step({agent: int(rng.integers(3)) for agent in env.agents})[:2])
+            if not env.agents:
+                record.append(env.reset()[0])
+        return record, calls[0]
+
+    ours, our_calls = play(_preprocess(KeepDepartedAgents(TASKS[task](max_cycles=20)), 32, True, 2))
+    theirs, their_calls = play(supersuit_chain(KeepDepartedAgents(TASKS[task](max_cycles=20))))
+    assert len(ours) == len(theirs) == 27
+    for mine, plain in zip(ours, theirs, strict=True):
+        parts = [mine] if isinstance(mine, dict) else list(mine)
+        plain_parts = [plain] if isinstance(plain, dict) else list(plain)
+        for part, plain_part in zip(parts, plain_parts, strict=True):  # observations (and rewards after a step)
+            assert part.keys() == plain_part.keys()
+            assert all(np.array_equal(part[agent], plain_part[agent]) for agent in part)
+    n_agents, n_wrappers, frames = len(ours[0]), 3, 27  # 25 steps and 2 resets
+    assert our_calls == n_wrappers * n_agents * frames
+    assert their_calls == our_calls + n_wrappers * n_agents * 25  # the frame dropped before each agent's step

@@ -15,7 +15,7 @@ pipeline steps 1.29x (pistonball_5) and 1.24x (cooperative pong) as many agents 
 from collections.abc import Callable
 from typing import Any
 
-from pettingzoo.utils.conversions import aec_to_parallel
+from pettingzoo.utils.conversions import aec_to_parallel, aec_to_parallel_wrapper
 from pettingzoo.utils.env import AECEnv, ParallelEnv
 from pettingzoo.utils.wrappers import BaseWrapper
 
@@ -42,6 +42,19 @@ class LastWithoutObservation(BaseWrapper):
 def parallel_from_aec(env: AECEnv) -> ParallelEnv:
     """PettingZoo's ``aec_to_parallel(env)`` without the observation it renders and drops at each agent's step."""
     return aec_to_parallel(LastWithoutObservation(env))
+
+
+def without_dropped_frames(env: ParallelEnv) -> ParallelEnv:
+    """
+    ``env`` itself, or, where it is PettingZoo's ``aec_to_parallel`` converter, the same converter without the
+    observation it computes and drops at each agent's step.
+
+    SuperSuit's observation wrappers (``color_reduction_v0``, ``resize_v1``, ``dtype_v0``) are AEC wrappers, which it
+    runs on a ``ParallelEnv`` through that converter: each dropped observation went through the whole chain of them.
+    """
+    if isinstance(env, aec_to_parallel_wrapper) and not isinstance(env.aec_env, LastWithoutObservation):
+        return parallel_from_aec(env.aec_env)
+    return env
 
 
 def _pistonball(n_pistons: int) -> ParallelEnvFactory:

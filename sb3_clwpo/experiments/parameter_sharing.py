@@ -7,8 +7,11 @@ The env is the one SB3 users build for PettingZoo: ``color_reduction_v0`` / ``re
 ``MultiAgentVecEnv``, and the observations are the same frames as ``make_vec_env``'s with the same
 settings, so ``TeamEvalCallback`` can evaluate the model on a ``MultiAgentVecEnv``.
 
-Two pieces are added, and nothing else changes:
+Three pieces are added, and nothing else changes:
 
+- ``without_dropped_frames``: SuperSuit runs its observation wrappers through PettingZoo's ``aec_to_parallel``,
+  which computed each agent's frame twice per step and dropped one; the frames are the same, at make_vec_env's
+  speed (``common/tasks.py``);
 - ``SeededSuperSuitVecEnv``: SuperSuit's SB3 wrapper has no ``seed`` (``PPO(seed=...)`` raises
   ``AttributeError``) and resets without one; this wrapper passes the seed to the next reset;
 - ``SharedPolicyEpisodeLogger``: ``VecMonitor`` reports one episode per agent, so this callback rebuilds
@@ -26,7 +29,7 @@ from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper, VecMonitor
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvObs, VecEnvStepReturn
 
 from sb3_clwpo.common.callbacks import EPISODE_LOG_FIELDS, TrainingClock
-from sb3_clwpo.common.tasks import TASKS
+from sb3_clwpo.common.tasks import TASKS, without_dropped_frames
 
 
 class SeededSuperSuitVecEnv(VecEnvWrapper):
@@ -100,6 +103,9 @@ def make_parameter_sharing_env(
         env = ss.color_reduction_v0(env, "full")
     env = ss.resize_v1(env, image_size, image_size)
     env = ss.dtype_v0(env, np.uint8)
+    # The same frames as SuperSuit's converter gives, computed once per step instead of twice (as make_vec_env's
+    # pipeline does), so that env speed does not tilt wall-clock comparisons with the package's algorithms.
+    env = without_dropped_frames(env)
     # Gray frames are (H, W); SB3's CnnPolicy needs a channel axis, which a 1-frame stack adds.
     if frame_stack > 1 or len(env.observation_space(env.possible_agents[0]).shape) == 2:
         env = ss.frame_stack_v1(env, frame_stack)
