@@ -116,7 +116,7 @@ def test_frames_are_scaled_in_the_dtype_the_convolutions_run_in() -> None:
     reference = frames.double() / 255.0
     scaled = encoder._scaled(frames)
     assert scaled.dtype == th.float32
-    th.testing.assert_close(scaled.double(), reference, rtol=2**-23, atol=0.0)
+    th.testing.assert_close(scaled.double(), reference, rtol=2**-22, atol=0.0)  # two float32 roundings
     with th.autocast("cpu", dtype=th.bfloat16):
         scaled = encoder._scaled(frames)
     assert scaled.dtype == th.bfloat16
