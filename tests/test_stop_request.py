@@ -6,6 +6,7 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -19,6 +20,15 @@ from sb3_clwpo.experiments.sweep import LocalBackend, load_sweep, run_sweep
 from sb3_clwpo.experiments.train import train
 from tests.conftest import TINY_TRAIN
 from tests.test_experiments import as_overrides
+
+
+@pytest.fixture(autouse=True)
+def python_ctrl_c_handler() -> Iterator[None]:
+    """Python's own SIGINT handler, which these tests rely on: a shell that starts the suite in the background (``&``,
+    ``nohup``) hands Python SIGINT ignored, and Python then leaves it ignored."""
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    signal.signal(signal.SIGINT, previous)
 
 
 def test_first_signal_asks_second_one_stops_and_handlers_come_back() -> None:

@@ -12,7 +12,8 @@ from tests.conftest import TINY_CLWPO, tiny_env
 
 
 def _model(continuous: bool = False) -> CLWPO:
-    return CLWPO("CnnPolicy", tiny_env(continuous=continuous), **{**TINY_CLWPO, "seed": 0})
+    # fp32 on every CPU: the references below are written in fp32, while "auto" runs bf16 on CPUs that have it.
+    return CLWPO("CnnPolicy", tiny_env(continuous=continuous), **{**TINY_CLWPO, "seed": 0, "mixed_precision": False})
 
 
 def _features(model: CLWPO, rows: int = 6) -> th.Tensor:
