@@ -9,6 +9,7 @@ follows sb3-contrib ``RecurrentPPO``'s ``(obs, state, episode_start, determinist
 state is the tuple ``(h, s, a)`` of numpy arrays ``(n_envs, H)``, ``(n_envs, Z)``, ``(n_envs, A)``.
 """
 
+import functools
 from typing import Any
 
 import numpy as np
@@ -133,7 +134,9 @@ class CLWPOPolicy(MultiAgentPolicy):
         lr = lr_schedule(1)
         self.world_model_optimizer = make([*self.representation.parameters(), *self.world.parameters()], self.world_model_lr)
         self.teammate_optimizer = make(self.teammates.parameters(), lr)
-        self.teammate_optimizer.register_load_state_dict_pre_hook(_one_adam_state_per_teammate)
+        self.teammate_optimizer.register_load_state_dict_pre_hook(
+            functools.partial(_one_adam_state_per_teammate, n_agents=self.n_agents)
+        )
         self.critic_optimizer = make(self.critic.parameters(), lr)
         self.actor_optimizer = make(self.actor.parameters(), lr)
         self.value_optimizer = make(self.value.parameters(), lr)
@@ -267,15 +270,14 @@ def _one_model_per_teammate(module: "CLWPOPolicy", state_dict: dict[str, Any], p
             state_dict[f"{prefix}teammates.{name}"] = saved[_kept_pairs(n)]
 
 
-def _one_adam_state_per_teammate(optimizer: th.optim.Optimizer, state_dict: dict[str, Any]) -> None:
+def _one_adam_state_per_teammate(optimizer: th.optim.Optimizer, state_dict: dict[str, Any], n_agents: int) -> None:
     """The teammate optimizer's side of ``_one_model_per_teammate``: its moments per pair, cut the same way."""
     params = [param for group in optimizer.param_groups for param in group["params"]]
     saved_ids = [idx for group in state_dict["param_groups"] for idx in group["params"]]
     for param, idx in zip(params, saved_ids, strict=False):
-        n = param.shape[0]  # the number of agents, for the agent-batched parameters _is_per_pair accepts
         for key, value in state_dict["state"].get(idx, {}).items():
-            if isinstance(value, th.Tensor) and _is_per_pair(value, param, n):
-                state_dict["state"][idx][key] = value[_kept_pairs(n)]
+            if isinstance(value, th.Tensor) and _is_per_pair(value, param, n_agents):
+                state_dict["state"][idx][key] = value[_kept_pairs(n_agents)]
 
 
 class CnnPolicy(CLWPOPolicy):
