@@ -26,32 +26,16 @@ from collections.abc import Callable
 from typing import Any
 
 import numpy as np
-import supersuit as ss
 import torch as th
 from stable_baselines3 import PPO
 from stable_baselines3.common.logger import configure
-from stable_baselines3.common.utils import set_random_seed
-from stable_baselines3.common.vec_env import VecMonitor
 
 from sb3_clwpo import CLWPO, MAMBA, MAPPO, MASAC, make_vec_env
-from sb3_clwpo.common.env_util import _preprocess
-from sb3_clwpo.common.tasks import TASKS
 from sb3_clwpo.experiments.config import parse_overrides, read_hyperparams, resolve_hyperparams, split_hyperparams
+from sb3_clwpo.experiments.parameter_sharing import make_parameter_sharing_env
 from sb3_clwpo.experiments.sweep import load_sweep
 
 TASK = "pistonball_5"
-
-
-def ppo_env(n_envs: int, frame_stack: int, image_size: int, seed: int) -> Any:
-    """The SuperSuit parameter-sharing pipeline of SB3 users: one shared policy over all agents."""
-    # SuperSuit's colour reduction, resize, dtype and frame stack, through the same preprocessing function as
-    # make_vec_env, so that PPO steps the same env pipeline at the same speed as the package's algorithms.
-    env = _preprocess(TASKS[TASK](), image_size, grayscale=True, frame_stack=frame_stack)
-    venv = ss.pettingzoo_env_to_vec_env_v1(env)
-    venv = ss.concat_vec_envs_v1(venv, n_envs, num_cpus=0, base_class="stable_baselines3")
-    venv = VecMonitor(venv)
-    venv.venv.venv.reset(seed=seed)
-    return venv
 
 
 def measure_learn(model: Any, warmup: int, measure: int) -> float:
@@ -126,11 +110,10 @@ def build_mamba_cpu(args: argparse.Namespace, **overrides: Any) -> Any:
 
 
 def build_ppo(args: argparse.Namespace) -> Any:
-    env = ppo_env(args.n_envs, args.frame_stack, args.image_size, seed=0)
-    # SuperSuit's pistonball tutorial settings, scaled to a 2-core machine. No `seed=`: SuperSuit's SB3 wrapper
-    # cannot be seeded (the env was seeded through its inner env above); torch and numpy are seeded here.
-    set_random_seed(0)
-    return PPO("CnnPolicy", env, n_steps=128, batch_size=256, n_epochs=4, learning_rate=2.5e-4)
+    # The experiments' SB3 PPO pipeline (SuperSuit parameter sharing), seeded at its first reset.
+    env, _ = make_parameter_sharing_env(TASK, args.n_envs, seed=0, image_size=args.image_size, frame_stack=args.frame_stack)
+    # SuperSuit's pistonball tutorial settings, scaled to a 2-core machine.
+    return PPO("CnnPolicy", env, n_steps=128, batch_size=256, n_epochs=4, learning_rate=2.5e-4, seed=0)
 
 
 ALGOS: dict[str, Callable[..., Any]] = {
