@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 from throughput import cpu_description, cpu_ticks, steal_report  # benchmarks/ is the script's folder, so it is on sys.path
 from torch.utils._python_dispatch import TorchDispatchMode
-from update_phases import MODEL_METHODS, MODULE_FUNCTIONS, warm_model
+from update_phases import instrument, warm_model
 
 import sb3_clwpo.clwpo.clwpo as clwpo_module
 from sb3_clwpo import CLWPO
@@ -80,14 +80,11 @@ class OpCounter(TorchDispatchMode):
 
 def count_ops(model: CLWPO) -> None:
     counter = OpCounter()
-    for name in (*MODULE_FUNCTIONS, "cvb_loss"):
-        setattr(clwpo_module, name, counter.labelled(getattr(clwpo_module, name), name))
-    for name in MODEL_METHODS:
-        setattr(model, name, counter.labelled(getattr(model, name), name))
+    instrument(model, counter.labelled)
+    # Two phases inside world_model_loss, which update_phases.py times as one.
+    clwpo_module.cvb_loss = counter.labelled(clwpo_module.cvb_loss, "cvb_loss")  # type: ignore[assignment]
     representation = model.policy.representation
     representation.observe = counter.labelled(representation.observe, "observe (encoder and GRU loop)")  # type: ignore[method-assign]
-    step = model._step
-    model._step = lambda optimizer, loss, label: counter.labelled(step, f"step:{label}")(optimizer, loss, label)  # type: ignore[method-assign,assignment]
     model.imagination_batch_size = imagination_starts(16)
     with counter:
         model.train(gradient_steps=1, batch_size=16)

@@ -45,6 +45,17 @@ def timed(function: Callable[..., Any], totals: dict[str, float], label: str) ->
     return wrapper
 
 
+def instrument(model: CLWPO, wrap: Callable[[Callable[..., Any], str], Callable[..., Any]]) -> None:
+    """Replace each phase of ``model``'s update (``MODULE_FUNCTIONS``, ``MODEL_METHODS``, every optimizer step, labelled
+    ``step:<loss>``) with ``wrap(function, label)``."""
+    for name in MODULE_FUNCTIONS:
+        setattr(clwpo_module, name, wrap(getattr(clwpo_module, name), name))
+    for name in MODEL_METHODS:
+        setattr(model, name, wrap(getattr(model, name), name))
+    step = model._step
+    model._step = lambda optimizer, loss, label: wrap(step, f"step:{label}")(optimizer, loss, label)  # type: ignore[method-assign,assignment]
+
+
 def warm_model(task: str, learning_starts: int, mixed_precision: bool, algo_class: type[Any] = CLWPO) -> Any:
     """CLWPO (or ``algo_class``) with the `cpu` protocol's settings for ``task`` (batch, env pipeline), updates under way."""
     env_kwargs, _, params = split_hyperparams(resolve_hyperparams(algo_class.__name__.lower(), task))
@@ -66,12 +77,7 @@ def main() -> None:
     model = warm_model(args.task, args.learning_starts, args.mixed_precision)
 
     totals: dict[str, float] = collections.defaultdict(float)
-    for name in MODULE_FUNCTIONS:
-        setattr(clwpo_module, name, timed(getattr(clwpo_module, name), totals, name))
-    for name in MODEL_METHODS:
-        setattr(model, name, timed(getattr(model, name), totals, name))
-    step = model._step
-    model._step = lambda optimizer, loss, label: timed(step, totals, f"step:{label}")(optimizer, loss, label)  # type: ignore[method-assign,assignment]
+    instrument(model, lambda function, label: timed(function, totals, label))
     times = []
     for _ in range(args.n_updates):
         start = time.perf_counter()
