@@ -1,5 +1,5 @@
 """
-Two kernel choices of the fp32 update on CPU, each against what it replaced, then the whole update before and after.
+Kernel choices of the update on CPU, each against what it replaced, then the whole update before and after.
 
 1. Convolutions: ``_AgentConvEncoder`` runs per-agent weights either as one grouped ``conv2d`` (agents on the
    channel axis) or as a loop over agents, each a plain ``channels_last`` convolution with its own block of the
@@ -23,10 +23,17 @@ Two kernel choices of the fp32 update on CPU, each against what it replaced, the
    autocast casts again (before), against a cast straight to the convolutions' dtype, scaled there, then
    channels_last (after); one CLWPO update per task and one MASAC update on pistonball_5, alternating, in fp32 and
    (CPUs with native bf16) under bf16 autocast.
+8. The NatureCNN encoder's three convolutions one by one, on one agent's 256 frames (a training batch's share), in
+   fp32 and (CPUs with native bf16) under bf16 autocast, ``channels_last`` as the package runs them: the forward
+   pass, and the backward pass for the input's gradient, the weight's, and both (the input's and the weight's
+   gradient each take the forward pass's multiply-adds, so both at the forward pass's speed would be 2x its time).
+   The first layer's input gradient is never computed in an update (the frames need none). Under bf16, the weight
+   gradient is also timed in fp32 from the same bf16 values (``convolution_backward`` on fp32 copies, casts included).
 
     python benchmarks/update_kernels.py | tee benchmarks/results/update_kernels.txt
     python benchmarks/update_kernels.py --sections convs clwpo_update masac_update --bf16 \\
         | tee benchmarks/results/update_kernels_bf16.txt
+    python benchmarks/update_kernels.py --sections conv_layers | tee benchmarks/results/update_kernels_conv_layers.txt
 
 Run it alone on the machine.
 """
@@ -103,7 +110,7 @@ def time_adam(kwargs: dict[str, bool]) -> float:
         params = [th.nn.Parameter(p.detach().clone()) for group in optimizer.param_groups for p in group["params"]]
         for param in params:
             param.grad = th.randn_like(param)
-        copy = th.optim.Adam(params, lr=3e-4, **kwargs)
+        copy = th.optim.Adam(params, lr=3e-4, foreach=kwargs.get("foreach"), fused=kwargs.get("fused"))
         total += median_ms(copy.step, repeats=10)
     model.get_env().close()
     return total
@@ -275,7 +282,56 @@ def frames_section(tasks: list[str], n_updates: int) -> None:
             model.get_env().close()
 
 
-SECTIONS = ("convs", "adam", "clwpo_update", "masac_encoder", "masac_update", "channels_last", "frames")
+def weight_grad_in_fp32(x: th.Tensor, weight: th.Tensor, layer: AgentConv2d, repeats: int) -> float:
+    """ms of the bf16 pass's weight (and bias) gradient taken in fp32 from fp32 copies of its bf16 values."""
+    x16, weight16 = x.to(th.bfloat16), weight.to(th.bfloat16)
+    grad16 = th.ones_like(nn.functional.conv2d(x16, weight16, None, layer.stride))
+    sizes = [weight.shape[0]], list(layer.stride), list(layer.padding), list(layer.dilation)
+
+    def run() -> None:
+        th.ops.aten.convolution_backward(grad16.float(), x16.float(), weight, *sizes, False, [0, 0], 1, [False, True, True])
+
+    return median_ms(run, repeats)
+
+
+def conv_pass_ms(
+    x: th.Tensor, weight: th.Tensor, layer: AgentConv2d, bf16: bool, grads: tuple[bool, bool], repeats: int
+) -> float:
+    """ms of ``layer``'s convolution forward, then backward for the input's and / or the weight's gradient (``grads``)."""
+    inputs, weights = x.detach().requires_grad_(grads[0]), weight.detach().requires_grad_(grads[1])
+
+    def run() -> None:
+        with autocast(th.device("cpu"), bf16):
+            out = nn.functional.conv2d(inputs, weights, layer.bias.detach(), layer.stride)
+        if any(grads):
+            out.backward(th.ones_like(out))
+
+    return median_ms(run, repeats)
+
+
+def conv_layers_section(frames: int = 256, repeats: int = 20) -> None:
+    th.manual_seed(0)
+    encoder = AgentImageCNN(spaces.Box(0, 255, (2, 64, 64), np.uint8), 1)
+    layers = [module for module in encoder.convs if isinstance(module, AgentConv2d)]
+    print(f"the encoder's convolutions, {frames} frames of one agent, channels_last, ms (backward: grad of what it names)")
+    header = ["forward", "bwd input", "bwd weight", "bwd both", "both/fwd", "weight, fp32"]
+    print(f"{'precision':<9}  {'layer':<24}  " + "  ".join(f"{name:>{max(len(name), 7)}}" for name in header))
+    for bf16 in (False, True) if bf16_supported(th.device("cpu")) else (False,):
+        x = th.rand(frames, 2, 64, 64).contiguous(memory_format=th.channels_last)
+        for layer in layers:
+            weight = layer.weight.detach().contiguous(memory_format=th.channels_last)
+            shape = f"{tuple(x.shape[1:])} -> {layer.agent_out_channels}"
+            grads = ((False, False), (True, False), (False, True), (True, True))
+            forward, *passes = (conv_pass_ms(x, weight, layer, bf16, each, repeats) for each in grads)
+            backward = [each - forward for each in passes]
+            fp32_weight = f"{weight_grad_in_fp32(x, weight, layer, repeats):12.2f}" if bf16 else f"{'-':>12}"
+            print(f"{'bf16' if bf16 else 'fp32':<9}  {shape:<24}  {forward:7.2f}  {backward[0]:9.2f}  {backward[1]:10.2f}  "
+                  f"{backward[2]:8.2f}  {backward[2] / forward:8.1f}  {fp32_weight}")  # fmt: skip
+            with th.no_grad():
+                x = th.relu(nn.functional.conv2d(x, weight, layer.bias, layer.stride))
+
+
+SECTIONS = ("convs", "adam", "clwpo_update", "masac_encoder", "masac_update", "channels_last", "frames", "conv_layers")
 
 
 def main() -> None:
@@ -298,6 +354,7 @@ def main() -> None:
         "masac_update": lambda: masac_update_section(args.n_updates, args.bf16),
         "channels_last": channels_last_section,
         "frames": lambda: frames_section(args.tasks, args.n_updates),
+        "conv_layers": conv_layers_section,
     }
     for name in args.sections:
         print()
