@@ -34,6 +34,9 @@ def test_readme_examples_run(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) ->
     exec(compile(shrunk(readme_code()), str(README), "exec"), namespace)
     # What the examples save, and the last one's model on its reloaded, frozen VecNormalize env.
     assert (tmp_path / "masac_pistonball.zip").exists() and (tmp_path / "vec_normalize.pkl").exists()
+    returns, lengths = namespace["returns"], namespace["lengths"]
+    assert isinstance(returns, np.ndarray) and isinstance(lengths, np.ndarray)
+    assert returns.shape == lengths.shape == (10,) and (lengths > 0).all()
     model, env = namespace["model"], namespace["env"]
     assert isinstance(model, MASAC) and isinstance(env, VecNormalize) and model.get_env() is not None
     actions, _ = model.predict(env.reset(), deterministic=True)
