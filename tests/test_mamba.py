@@ -305,6 +305,8 @@ def test_bad_inputs_name_the_argument_and_the_fix(trained: MAMBA) -> None:
     env = tiny_env()
     with pytest.raises(ValueError, match=r"Discrete actions only.*continuous=False"):
         MAMBA("CnnPolicy", tiny_env(continuous=True))
+    with pytest.raises(ValueError, match="batch_size must be an int >= 1, got 0"):
+        MAMBA("CnnPolicy", env, batch_size=0)
     cases: list[tuple[dict[str, Any], str]] = [
         ({"horizon": 0}, "horizon must be an int >= 1"),
         ({"ppo_epochs": 1.5}, "ppo_epochs must be an int >= 1"),

@@ -420,7 +420,11 @@ def test_bad_input_errors_name_the_argument_and_the_fix(tmp_path) -> None:
             MAPPO("CnnPolicy", env, **kwargs)
     with pytest.raises(TypeError, match="rollout_buffer_class must be MultiAgentRolloutBuffer"):
         MAPPO("CnnPolicy", env, rollout_buffer_class=RolloutBuffer)  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="policy must be one of 'CnnPolicy', 'MlpPolicy' or a policy class"):
+        MAPPO("cnn", env, **TINY_MAPPO)
     model = MAPPO("CnnPolicy", env, **TINY_MAPPO)
+    with pytest.raises(ValueError, match="total_timesteps must be a finite number >= 0"):
+        model.learn(-1)
     with pytest.raises(ValueError, match="a multiple of n_agents=5"):
         model.predict(env.reset()[:3])
     model.save(tmp_path / "model")

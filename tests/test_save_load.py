@@ -152,6 +152,26 @@ def test_bad_envs_and_policies(model_class, tiny_kwargs) -> None:
     model_class("MlpPolicy", vector_env, **kwargs).learn(60)
 
 
+@pytest.mark.parametrize("model_class", MODELS)
+def test_bad_sizes_budgets_and_policy_names(model_class, tiny_kwargs) -> None:
+    env = tiny_env()
+    for name, value, message in (
+        ("batch_size", "8", r"batch_size must be an int >= 1, got '8'"),
+        ("buffer_size", 0, r"buffer_size must be an int >= 1, got 0"),
+        ("learning_starts", 2.5, r"learning_starts must be an int >= 0, got 2.5"),
+    ):
+        with pytest.raises(ValueError, match=message):
+            model_class("CnnPolicy", env, **{**tiny_kwargs(model_class), name: value})
+    with pytest.raises(ValueError, match=r"policy must be one of 'CnnPolicy', 'MlpPolicy' or a policy class, got 'CNNPolicy'"):
+        model_class("CNNPolicy", env, **tiny_kwargs(model_class))
+    model = model_class("CnnPolicy", env, **tiny_kwargs(model_class))
+    with pytest.raises(ValueError, match=r"total_timesteps must be a finite number >= 0 \(agent-steps"):
+        model.learn(-5)
+    assert model.num_timesteps == 0
+    model.learn(20.0)  # a float budget, as SB3 takes it (learn(1e5))
+    assert model.num_timesteps >= 20
+
+
 def test_seq_len_longer_than_an_episode() -> None:
     validate_seq_len(16, 15)
     with pytest.raises(ValueError, match="longer than an episode"):

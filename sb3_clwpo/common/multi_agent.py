@@ -16,6 +16,7 @@ from typing import Any, ClassVar, TypeVar
 import numpy as np
 import torch as th
 from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback
 from stable_baselines3.common.vec_env import VecEnv
 
@@ -85,6 +86,7 @@ class MultiAgentAlgorithmMixin:
     earlier_sizes_hint: ClassVar[str] = ""
     num_timesteps: int
     verbose: int
+    policy_aliases: ClassVar[dict[str, type[BasePolicy]]]
 
     @property
     def n_agents(self) -> int:
@@ -105,6 +107,13 @@ class MultiAgentAlgorithmMixin:
                 )
         return new
 
+    def _get_policy_from_name(self, policy_name: str) -> type[BasePolicy]:
+        # SB3 says only "Policy <name> unknown"; name the choices, since "CNNPolicy" and "CnnPolicy" look alike.
+        if policy_name not in self.policy_aliases:
+            choices = ", ".join(repr(name) for name in self.policy_aliases)
+            raise ValueError(f"policy must be one of {choices} or a policy class, got {policy_name!r}.")
+        return self.policy_aliases[policy_name]
+
     def set_env(self, env: GymEnv, force_reset: bool = True) -> None:
         layout = self._check_layout(env)  # type: ignore[arg-type]
         super().set_env(env, force_reset=force_reset)  # type: ignore[misc]
@@ -119,6 +128,8 @@ class MultiAgentAlgorithmMixin:
         tb_log_name: str = "run",
         progress_bar: bool = False,
     ) -> tuple[int, BaseCallback]:
+        # SB3 would run no step for a negative budget and say nothing.
+        check_number("total_timesteps", total_timesteps, hint=" (agent-steps, SB3's num_timesteps)")
         total_timesteps, learn_callback = super()._setup_learn(  # type: ignore[misc]
             total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar
         )

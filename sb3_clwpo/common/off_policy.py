@@ -31,7 +31,7 @@ from torch import nn
 
 from sb3_clwpo.common.buffers import MultiAgentSequenceReplayBuffer
 from sb3_clwpo.common.env_checker import check_multi_agent_env, multi_agent_layout
-from sb3_clwpo.common.multi_agent import MultiAgentAlgorithmMixin, check_finite, check_learning_rate
+from sb3_clwpo.common.multi_agent import MultiAgentAlgorithmMixin, check_finite, check_learning_rate, check_number
 from sb3_clwpo.common.precision import resolve_mixed_precision
 from sb3_clwpo.common.type_aliases import MultiAgentSequenceSamples
 from sb3_clwpo.common.vec_env import MultiAgentLayout
@@ -85,6 +85,10 @@ class MultiAgentOffPolicyAlgorithm(MultiAgentAlgorithmMixin, OffPolicyAlgorithm)
         **kwargs: Any,
     ) -> None:
         check_learning_rate(learning_rate, "3e-4")
+        # SB3 takes these as they come; a float or a string fails much later, inside the buffer or the sampler.
+        for name, minimum in (("buffer_size", 1), ("batch_size", 1), ("learning_starts", 0)):
+            if name in kwargs:
+                check_number(name, kwargs[name], minimum, integer=True)
         self.env_layout: MultiAgentLayout | None = None
         if env is not None:
             self.env_layout = multi_agent_layout(env)  # type: ignore[arg-type]
