@@ -9,7 +9,7 @@ import torch as th
 from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback
 from stable_baselines3.common.logger import configure
 
-from sb3_clwpo import MASAC, TeamEvalCallback
+from sb3_clwpo import MASAC, TeamEvalCallback, evaluate_team_policy
 from sb3_clwpo.common.callbacks import StopTrainingOnTeamEpisodes, TeamEpisodeLogger
 from sb3_clwpo.common.soft_actor_critic import action_gap, soft_state_value, soft_td_target
 from tests.conftest import tiny_env
@@ -191,6 +191,16 @@ def test_callbacks_progress_bar_checkpoint_eval_and_episode_log(env, tmp_path, t
     log = pd.read_csv(tmp_path / "episodes.csv")
     assert list(log.columns) == ["episode", "steps", "team_return", "env_steps", "wall_seconds"]
     assert log["episode"].tolist() == list(range(1, n_episodes + 1)) and log["steps"].between(1, 15).all()
+
+
+def test_eval_env_of_another_task_or_size_is_refused_before_training(env, tiny_kwargs) -> None:
+    model = MASAC("CnnPolicy", env, seed=0, **tiny_kwargs(MASAC))
+    for eval_env, field in ((tiny_env("cooperative_pong", n_envs=1), "task"), (tiny_env(n_envs=1, image_size=40), "obs")):
+        with pytest.raises(ValueError, match=rf"eval_env does not match the model: {field}.*make_vec_env\('pistonball_5'"):
+            model.learn(100, callback=TeamEvalCallback(eval_env, eval_freq=1))
+        assert model.num_timesteps == 0  # refused when learn starts, not at the first evaluation
+    with pytest.raises(ValueError, match="n_eval_episodes must be an int >= 1, got 0"):
+        evaluate_team_policy(model, tiny_env(n_envs=1), n_eval_episodes=0)
 
 
 def test_nan_loss_raises_clear_error(env, tiny_kwargs) -> None:

@@ -159,6 +159,10 @@ def test_bad_sizes_budgets_and_policy_names(model_class, tiny_kwargs) -> None:
         ("batch_size", "8", r"batch_size must be an int >= 1, got '8'"),
         ("buffer_size", 0, r"buffer_size must be an int >= 1, got 0"),
         ("learning_starts", 2.5, r"learning_starts must be an int >= 0, got 2.5"),
+        ("gamma", 1.5, r"gamma must be a float in \[0.0, 1.0\] \(the discount\), got 1.5"),
+        ("tau", -0.1, r"tau must be a float in \[0.0, 1.0\]"),
+        ("ent_coef", "autox", r"ent_coef must be 'auto', 'auto_<init>' \(e.g. 'auto_0.1'\) or a float, got 'autox'"),
+        ("ent_coef", "auto_x", r"got 'auto_x'"),
     ):
         with pytest.raises(ValueError, match=message):
             model_class("CnnPolicy", env, **{**tiny_kwargs(model_class), name: value})

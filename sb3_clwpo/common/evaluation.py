@@ -14,6 +14,7 @@ from stable_baselines3.common.callbacks import BaseCallback, EvalCallback
 from stable_baselines3.common.vec_env import VecEnv, sync_envs_normalization
 
 from sb3_clwpo.common.env_checker import check_multi_agent_env
+from sb3_clwpo.common.multi_agent import check_number
 
 
 def evaluate_team_policy(
@@ -34,6 +35,7 @@ def evaluate_team_policy(
     :param deterministic: Greedy actions
     :return: ``(returns, lengths)``, arrays of ``n_eval_episodes``
     """
+    check_number("n_eval_episodes", n_eval_episodes, 1, integer=True)
     inner = check_multi_agent_env(env)  # the layout; the steps go through env's own wrappers (e.g. VecNormalize)
     n_copies, n_agents = inner.n_copies, inner.n_agents
     targets = np.array([(n_eval_episodes + c) // n_copies for c in range(n_copies)], dtype=int)
@@ -99,6 +101,13 @@ class TeamEvalCallback(EvalCallback):
             verbose=verbose,
             warn=False,
         )
+
+    def _init_callback(self) -> None:
+        super()._init_callback()
+        # An eval env of another task or image size would otherwise fail at the first evaluation, inside predict.
+        check_layout = getattr(self.model, "_check_layout", None)
+        if check_layout is not None:
+            check_layout(self.eval_env, "eval_env")
 
     def _on_step(self) -> bool:
         if self.eval_freq <= 0 or self.n_calls % self.eval_freq != 0:

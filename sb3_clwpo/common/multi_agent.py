@@ -63,6 +63,12 @@ def check_number(
         raise ValueError(f"{name} must be {kind} {'>' if strict else '>='} {minimum}{none}{hint}, got {value!r}.")
 
 
+def check_range(name: str, value: Any, low: float, high: float, hint: str) -> None:
+    """Raise a ``ValueError`` naming ``name`` unless ``value`` is a number (never a bool) in ``[low, high]``."""
+    if isinstance(value, bool) or not (isinstance(value, int | float | np.integer | np.floating) and low <= value <= high):
+        raise ValueError(f"{name} must be a float in [{low}, {high}] ({hint}), got {value!r}.")
+
+
 def check_finite(losses: dict[str, th.Tensor]) -> None:
     """Fail loudly on NaN/inf losses instead of silently corrupting every network."""
     for name, value in losses.items():
@@ -93,15 +99,19 @@ class MultiAgentAlgorithmMixin:
         assert self.env_layout is not None, "The model has no env layout (load it with an env or from a file)."
         return self.env_layout.n_agents
 
-    def _check_layout(self, env: VecEnv) -> MultiAgentLayout:
-        """``env``'s layout; an env of another task is refused (same spaces are not enough: pistonball_5 and _6 share them)."""
+    def _check_layout(self, env: VecEnv, name: str = "The env") -> MultiAgentLayout:
+        """
+        ``env``'s layout; an env of another task is refused (same spaces are not enough: pistonball_5 and _6 share them).
+
+        :param name: What the error calls ``env`` (``"eval_env"`` for an evaluation callback's)
+        """
         saved, new = self.env_layout, multi_agent_layout(env)
         if saved is None:
             return new
         for field in ("task", "n_agents", "agent_ids", "observation_space", "action_space"):
             if getattr(saved, field) != getattr(new, field):
                 raise ValueError(
-                    f"The env does not match the model: {field} is {getattr(new, field)!r}, the model was trained with "
+                    f"{name} does not match the model: {field} is {getattr(new, field)!r}, the model was trained with "
                     f"{getattr(saved, field)!r} (task {saved.task!r}). Pass an env built with "
                     f"`make_vec_env({saved.task!r}, ...)` with the same image size, frame stack and action type."
                 )

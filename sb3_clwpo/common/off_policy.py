@@ -31,7 +31,7 @@ from torch import nn
 
 from sb3_clwpo.common.buffers import MultiAgentSequenceReplayBuffer
 from sb3_clwpo.common.env_checker import check_multi_agent_env, multi_agent_layout
-from sb3_clwpo.common.multi_agent import MultiAgentAlgorithmMixin, check_finite, check_learning_rate, check_number
+from sb3_clwpo.common.multi_agent import MultiAgentAlgorithmMixin, check_finite, check_learning_rate, check_number, check_range
 from sb3_clwpo.common.precision import resolve_mixed_precision
 from sb3_clwpo.common.type_aliases import MultiAgentSequenceSamples
 from sb3_clwpo.common.vec_env import MultiAgentLayout
@@ -89,6 +89,9 @@ class MultiAgentOffPolicyAlgorithm(MultiAgentAlgorithmMixin, OffPolicyAlgorithm)
         for name, minimum in (("buffer_size", 1), ("batch_size", 1), ("learning_starts", 0)):
             if name in kwargs:
                 check_number(name, kwargs[name], minimum, integer=True)
+        for name, hint in (("gamma", "the discount"), ("tau", "the target networks' soft-update rate; 1: copies")):
+            if name in kwargs:
+                check_range(name, kwargs[name], 0.0, 1.0, hint)
         self.env_layout: MultiAgentLayout | None = None
         if env is not None:
             self.env_layout = multi_agent_layout(env)  # type: ignore[arg-type]

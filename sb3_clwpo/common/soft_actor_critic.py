@@ -245,9 +245,13 @@ def make_temperatures(
     :return: ``(log_ent_coef (n,), its optimizer or None when fixed)``
     """
     if isinstance(ent_coef, str):
-        if not ent_coef.startswith("auto"):
-            raise ValueError(f"ent_coef must be 'auto', 'auto_<init>' or a float, got {ent_coef!r}.")
-        init_value = float(ent_coef.split("_")[1]) if "_" in ent_coef else 1.0
+        # SB3 reads any string that starts with "auto" as "auto" ("autox" included); refuse what it cannot mean.
+        init = ent_coef[len("auto_") :] if ent_coef.startswith("auto_") else ""
+        try:
+            init_value = 1.0 if ent_coef == "auto" else float(init)
+        except ValueError:
+            message = f"ent_coef must be 'auto', 'auto_<init>' (e.g. 'auto_0.1') or a float, got {ent_coef!r}."
+            raise ValueError(message) from None
         if init_value <= 0:
             raise ValueError(f"The initial value of ent_coef must be > 0, got {init_value}.")
         log_ent_coef = th.full((n_agents,), float(np.log(init_value)), device=device).requires_grad_(True)

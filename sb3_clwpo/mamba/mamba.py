@@ -10,7 +10,7 @@ from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, Schedule
 
 from sb3_clwpo.common.env_checker import multi_agent_layout
-from sb3_clwpo.common.multi_agent import check_finite, check_number
+from sb3_clwpo.common.multi_agent import check_finite, check_number, check_range
 from sb3_clwpo.common.off_policy import MultiAgentOffPolicyAlgorithm
 from sb3_clwpo.common.type_aliases import MultiAgentSequenceSamples
 from sb3_clwpo.mamba.imagination import ImaginedTrajectories, imagine, ppo_actor_loss, value_loss
@@ -19,11 +19,6 @@ from sb3_clwpo.mamba.world_model import Posterior, RSSMState
 from sb3_clwpo.mamba.world_model_loss import WorldModelLoss, world_model_loss
 
 ADVANTAGE_NORMALIZATIONS = ("std", "none")
-
-
-def _check_range(name: str, value: Any, low: float, high: float, hint: str) -> None:
-    if isinstance(value, bool) or not (isinstance(value, int | float) and low <= value <= high):
-        raise ValueError(f"{name} must be a float in [{low}, {high}] ({hint}), got {value!r}.")
 
 
 class MAMBA(MultiAgentOffPolicyAlgorithm):
@@ -158,14 +153,14 @@ class MAMBA(MultiAgentOffPolicyAlgorithm):
         check_number("ppo_batch_size", ppo_batch_size, 1, integer=True, hint=steps_hint)
         every_state = " (None: every state)"
         check_number("imagination_batch_size", imagination_batch_size, 1, integer=True, allow_none=True, hint=every_state)
-        _check_range("clip_range", clip_range, 0.0, 1.0, "PPO's eps; the reference uses 0.2")
-        _check_range("ent_coef", ent_coef, 0.0, float("inf"), "the reference uses 1e-3")
-        _check_range("ent_coef_decay", ent_coef_decay, 0.0, 1.0, "1 keeps ent_coef constant; the reference uses 0.99998")
-        _check_range("lam", lam, 0.0, 1.0, "the reference uses 0.95")
-        _check_range("kl_balance", kl_balance, 0.0, 1.0, "DreamerV2's and MAMBA's 0.8")
-        _check_range("kl_scale", kl_scale, 0.0, float("inf"), "default 1")
-        _check_range("free_nats", free_nats, 0.0, float("inf"), "0: the reference uses none")
-        _check_range("max_grad_norm", max_grad_norm, 1e-12, float("inf"), "the reference uses 100")
+        check_range("clip_range", clip_range, 0.0, 1.0, "PPO's eps; the reference uses 0.2")
+        check_range("ent_coef", ent_coef, 0.0, float("inf"), "the reference uses 1e-3")
+        check_range("ent_coef_decay", ent_coef_decay, 0.0, 1.0, "1 keeps ent_coef constant; the reference uses 0.99998")
+        check_range("lam", lam, 0.0, 1.0, "the reference uses 0.95")
+        check_range("kl_balance", kl_balance, 0.0, 1.0, "DreamerV2's and MAMBA's 0.8")
+        check_range("kl_scale", kl_scale, 0.0, float("inf"), "default 1")
+        check_range("free_nats", free_nats, 0.0, float("inf"), "0: the reference uses none")
+        check_range("max_grad_norm", max_grad_norm, 1e-12, float("inf"), "the reference uses 100")
         if advantage_normalization not in ADVANTAGE_NORMALIZATIONS:
             raise ValueError(
                 f"advantage_normalization must be one of {', '.join(ADVANTAGE_NORMALIZATIONS)} (the reference: 'std'), "
