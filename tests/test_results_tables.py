@@ -140,6 +140,12 @@ def test_cli_table_and_marks(synthetic_logs: Path, tmp_path: Path, capsys: pytes
         main(["train", "--algo", "clwpo", "--task", "pistonbal"])
     assert stopped.value.code == 2
     assert "unknown task 'pistonbal'; choose one of" in capsys.readouterr().err
+    # So is a setting that the algorithm refuses before training starts (here seq_len, checked by CLWPO itself).
+    with pytest.raises(SystemExit) as stopped:
+        main(["train", "--algo", "clwpo", "--task", "pistonball_5", "--log-folder", str(tmp_path / "runs"),
+              "--hyperparams", "seq_len:1", "env.image_size:36"])  # fmt: skip
+    assert stopped.value.code == 2
+    assert "error: clwpo on pistonball_5: seq_len must be an int >= 2" in capsys.readouterr().err
     # Without --out, the table goes beside the runs it reads, never into the repository's benchmarks/results.
     beside = tmp_path / "beside"
     shutil.copytree(synthetic_logs, beside)

@@ -177,7 +177,7 @@ def make_parser() -> argparse.ArgumentParser:
         "--task", default="pistonball_5", help="cooperative_pong, pistonball_5, pistonball_6, pistonball, pursuit"
     )
     train.add_argument("--seed", type=int, default=0)
-    train.add_argument("--episodes", type=int, default=1000, help="team episodes to train for")
+    train.add_argument("--episodes", type=positive_int, default=1000, help="team episodes to train for")
     train.add_argument(
         "--hyperparams",
         nargs="+",
@@ -313,11 +313,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.command == "train":
         from sb3_clwpo.common.tasks import TASKS
+        from sb3_clwpo.experiments.train import ConfigurationError
 
-        # A misspelled task is a usage error; errors inside a training keep their traceback.
+        # A misspelled task or a bad setting is a usage error; errors inside a training keep their traceback.
         if args.task not in TASKS:
             parser.exit(2, f"error: unknown task {args.task!r}; choose one of {', '.join(sorted(TASKS))}.\n")
-        return args.handler(args)
+        try:
+            return args.handler(args)
+        except ConfigurationError as error:
+            parser.exit(2, f"error: {error}\n")
     try:
         return args.handler(args)
     except (ValueError, FileNotFoundError) as error:

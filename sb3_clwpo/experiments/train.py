@@ -50,6 +50,10 @@ UNREACHABLE_TIMESTEPS = 10**12
 EVAL_SEED_OFFSET = 10_000
 
 
+class ConfigurationError(ValueError):
+    """A run's settings are wrong: raised before training starts, so the CLI prints it as a usage error."""
+
+
 def check_algo_kwargs(spec: AlgoSpec, algo_kwargs: Mapping[str, Any]) -> None:
     """Name unknown hyperparameters before building anything (instead of a constructor ``TypeError``)."""
     parameters = inspect.signature(spec.load_class().__init__).parameters
@@ -57,7 +61,7 @@ def check_algo_kwargs(spec: AlgoSpec, algo_kwargs: Mapping[str, Any]) -> None:
         return
     unknown = sorted(set(algo_kwargs) - set(parameters) - {"policy"})
     if unknown:
-        raise ValueError(
+        raise ConfigurationError(
             f"Unknown hyperparameters {unknown} for {spec.algo_class}. Env settings go in the `env` section "
             "(or as env.<key>:value), evaluation settings in `eval`."
         )
@@ -166,11 +170,11 @@ def train(
         (training resumes from it when ``train`` runs again)
     """
     if episodes < 1:
-        raise ValueError(f"episodes must be >= 1, got {episodes}.")
+        raise ConfigurationError(f"episodes must be >= 1, got {episodes}.")
     if checkpoint_minutes < 0:
-        raise ValueError(f"checkpoint_minutes must be >= 0 (0: no checkpoints), got {checkpoint_minutes}.")
+        raise ConfigurationError(f"checkpoint_minutes must be >= 0 (0: no checkpoints), got {checkpoint_minutes}.")
     if task not in TASKS:
-        raise ValueError(f"Unknown task {task!r}. Known tasks: {sorted(TASKS)}.")
+        raise ConfigurationError(f"Unknown task {task!r}. Known tasks: {sorted(TASKS)}.")
     spec = get_spec(algo)
     if hyperparams is None:
         overrides: dict[str, Any] = {}
@@ -231,7 +235,10 @@ def train(
             stop = StopTrainingOnTeamEpisodes(episodes)
             callbacks = [counter, stop]
         if state is None:
-            model = spec.make_model(env, algo_kwargs, seed=seed, verbose=verbose)
+            try:
+                model = spec.make_model(env, algo_kwargs, seed=seed, verbose=verbose)
+            except (TypeError, ValueError) as error:  # the constructors refuse the settings (the cause stays chained)
+                raise ConfigurationError(f"{algo} on {task}: {error}") from error
             config["effective_settings"] = effective_settings(model)
             (path / runs.CONFIG).write_text(yaml.safe_dump(config, sort_keys=False))
         else:
