@@ -413,8 +413,13 @@ def test_errors_name_the_fix(tmp_path: Path, capsys: pytest.CaptureFixture) -> N
     missing.mkdir(parents=True)
     (missing / "config.yml").write_text(yaml.safe_dump({"algo": "clwpo", "task": "pistonball_5", "seed": 3}))
     (missing / "command.txt").write_text("python -m sb3_clwpo.experiments train --algo clwpo --seed 3 --episodes 7\n")
-    with pytest.raises(FileNotFoundError, match=r"has no model\.zip.*--episodes 7`"):
+    with pytest.raises(FileNotFoundError, match=r"has no model\.zip: it is not a finished run.*--episodes 7`"):
         probe(missing)
+    # A finished run without its model (as the repository's result folders are): train again with --overwrite.
+    (missing / "done").write_text("")
+    with pytest.raises(FileNotFoundError, match=r"finished run without its model.*--episodes 7 --overwrite`"):
+        probe(missing)
+    (missing / "done").unlink()
 
     with pytest.raises(SystemExit) as exit_info:
         main(["probe", str(missing)])

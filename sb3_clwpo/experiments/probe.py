@@ -117,9 +117,16 @@ def load_finished_run(
     path = Path(run_folder)
     missing = [name for name in (runs.CONFIG, runs.MODEL) if not (path / name).is_file()]
     if missing:
+        lacks, hint = f"RUN_FOLDER {path} has no {' or '.join(missing)}", _train_hint(path)
+        if (path / runs.DONE).is_file():
+            # The repository's result folders are finished runs without their models (too large to commit); train
+            # would skip a finished run.
+            raise FileNotFoundError(
+                f"{lacks}: it is a finished run without its model. Train it again with `{hint} --overwrite` (or into "
+                f"another --log-folder), then run `{command}` on that run folder."
+            )
         raise FileNotFoundError(
-            f"RUN_FOLDER {path} has no {' or '.join(missing)}: it is not a finished run. "
-            f"Train it first with `{_train_hint(path)}`, then run `{command}` on that run folder."
+            f"{lacks}: it is not a finished run. Train it first with `{hint}`, then run `{command}` on that run folder."
         )
     config = yaml.safe_load((path / runs.CONFIG).read_text()) or {}
     algo = config.get("algo")
