@@ -69,6 +69,9 @@ def test_defaults_and_overrides_route_by_section() -> None:
         resolve_hyperparams("clwpo_fixed_roll", "pistonball_5", {"rollout_length": "adaptive"})
     with pytest.raises(ValueError, match="key:value"):
         parse_overrides(["learning_rate"])
+    # A value the shell cut short (unquoted brackets) names itself instead of raising yaml's ParserError.
+    with pytest.raises(ValueError, match=r"value '\[2,' is not YAML .*quote it for the shell"):
+        parse_overrides(["train_freq:[2,"])
 
 
 # --- train ----------------------------------------------------------------------------------------------

@@ -146,6 +146,11 @@ def test_cli_table_and_marks(synthetic_logs: Path, tmp_path: Path, capsys: pytes
               "--hyperparams", "seq_len:1", "env.image_size:36"])  # fmt: skip
     assert stopped.value.code == 2
     assert "error: clwpo on pistonball_5: seq_len must be an int >= 2" in capsys.readouterr().err
+    # And an env setting that make_vec_env refuses.
+    with pytest.raises(SystemExit) as stopped:
+        main(["train", "--algo", "clwpo", "--task", "pistonball_5", "--log-folder", str(tmp_path / "runs"),
+              "--hyperparams", "env.image_size:big"])  # fmt: skip
+    assert stopped.value.code == 2 and "error: clwpo on pistonball_5: image_size must be an int" in capsys.readouterr().err
     # Without --out, the table goes beside the runs it reads, never into the repository's benchmarks/results.
     beside = tmp_path / "beside"
     shutil.copytree(synthetic_logs, beside)

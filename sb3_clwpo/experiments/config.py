@@ -68,7 +68,13 @@ def read_hyperparams(name: str, task: str, folder: Path = HYPERPARAMS_DIR) -> di
 
 def parse_value(text: str) -> Any:
     """A command-line value: YAML, with ``1e-3``-style numbers read as floats."""
-    value = yaml.safe_load(text)
+    try:
+        value = yaml.safe_load(text)
+    except yaml.YAMLError as error:
+        # Shells eat quotes and brackets; say which value it was and how to quote it.
+        problem = getattr(error, "problem", None) or error
+        hint = "quote it for the shell, e.g. 'train_freq:[4, step]'"
+        raise ValueError(f"value {text!r} is not YAML ({problem}); {hint}.") from None
     if isinstance(value, str) and _FLOAT.match(value):
         return float(value)
     return value

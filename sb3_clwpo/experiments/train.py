@@ -12,6 +12,7 @@ Training stops after ``episodes`` team episodes (with several env copies, copies
 step can add a few more); the timestep budget given to ``learn`` is never reached.
 """
 
+import contextlib
 import importlib.util
 import inspect
 import platform
@@ -19,7 +20,7 @@ import shlex
 import shutil
 import sys
 import warnings
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -52,6 +53,18 @@ EVAL_SEED_OFFSET = 10_000
 
 class ConfigurationError(ValueError):
     """A run's settings are wrong: raised before training starts, so the CLI prints it as a usage error."""
+
+
+@contextlib.contextmanager
+def refused_settings(algo: str, task: str) -> Iterator[None]:
+    """Turn the ``ValueError`` or ``TypeError`` with which a parser, an env or a constructor refuses the run's settings
+    into a ``ConfigurationError`` naming the run (the cause stays chained)."""
+    try:
+        yield
+    except ConfigurationError:
+        raise
+    except (TypeError, ValueError) as error:
+        raise ConfigurationError(f"{algo} on {task}: {error}") from error
 
 
 def check_algo_kwargs(spec: AlgoSpec, algo_kwargs: Mapping[str, Any]) -> None:
@@ -176,15 +189,16 @@ def train(
     if task not in TASKS:
         raise ConfigurationError(f"Unknown task {task!r}. Known tasks: {sorted(TASKS)}.")
     spec = get_spec(algo)
-    if hyperparams is None:
-        overrides: dict[str, Any] = {}
-    elif isinstance(hyperparams, Mapping):
-        overrides = dict(hyperparams)
-    else:
-        overrides = parse_overrides(hyperparams)
-    resolved = resolve_hyperparams(algo, task, overrides)
-    env_kwargs, eval_kwargs, algo_kwargs = split_hyperparams(resolved)
-    check_algo_kwargs(spec, algo_kwargs)
+    with refused_settings(algo, task):
+        if hyperparams is None:
+            overrides: dict[str, Any] = {}
+        elif isinstance(hyperparams, Mapping):
+            overrides = dict(hyperparams)
+        else:
+            overrides = parse_overrides(hyperparams)
+        resolved = resolve_hyperparams(algo, task, overrides)
+        env_kwargs, eval_kwargs, algo_kwargs = split_hyperparams(resolved)
+        check_algo_kwargs(spec, algo_kwargs)
 
     path = runs.run_dir(log_folder, algo, task, seed)
     config: dict[str, Any] = {
@@ -222,23 +236,24 @@ def train(
     env: VecEnv | None = None
     eval_env: VecEnv | None = None
     try:
-        eval_env = make_vec_env(task, n_envs=1, seed=seed + EVAL_SEED_OFFSET, **eval_env_kwargs)
+        with refused_settings(algo, task):
+            eval_env = make_vec_env(task, n_envs=1, seed=seed + EVAL_SEED_OFFSET, **eval_env_kwargs)
         counter: SharedPolicyEpisodeLogger | TeamEpisodeLogger
         callbacks: list[BaseCallback]
         if spec.parameter_sharing:
-            env, n_agents = make_parameter_sharing_env(task, seed=run_seed, **env_kwargs)
+            with refused_settings(algo, task):
+                env, n_agents = make_parameter_sharing_env(task, seed=run_seed, **env_kwargs)
             counter = SharedPolicyEpisodeLogger(csv_path, n_agents, max_episodes=episodes)
             callbacks = [counter]
         else:
-            env = make_vec_env(task, seed=run_seed, **env_kwargs)
+            with refused_settings(algo, task):
+                env = make_vec_env(task, seed=run_seed, **env_kwargs)
             counter = TeamEpisodeLogger(csv_path, max_episodes=episodes)
             stop = StopTrainingOnTeamEpisodes(episodes)
             callbacks = [counter, stop]
         if state is None:
-            try:
+            with refused_settings(algo, task):
                 model = spec.make_model(env, algo_kwargs, seed=seed, verbose=verbose)
-            except (TypeError, ValueError) as error:  # the constructors refuse the settings (the cause stays chained)
-                raise ConfigurationError(f"{algo} on {task}: {error}") from error
             config["effective_settings"] = effective_settings(model)
             (path / runs.CONFIG).write_text(yaml.safe_dump(config, sort_keys=False))
         else:
