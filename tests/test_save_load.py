@@ -82,6 +82,9 @@ def test_get_set_parameters_and_set_env(model_class, tiny_kwargs) -> None:
     model.learn(60)
     with pytest.raises(ValueError, match="does not match the model"):
         model.set_env(tiny_env("pistonball_6"))
+    # Another number of copies: SB3 asserts "5 != 10"; this says copies, and to load instead.
+    with pytest.raises(ValueError, match=rf"n_copies=1 \(5 agents each\), the model 2.*{model_class.__name__}\.load"):
+        model.set_env(tiny_env(n_envs=1))
 
 
 @pytest.mark.parametrize("model_class", MODELS)

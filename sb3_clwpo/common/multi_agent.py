@@ -91,6 +91,7 @@ class MultiAgentAlgorithmMixin:
     # The policy_kwargs that load a save of an earlier release whose default sizes differ (shown by ``load``'s error).
     earlier_sizes_hint: ClassVar[str] = ""
     num_timesteps: int
+    n_envs: int
     verbose: int
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]]
 
@@ -126,6 +127,13 @@ class MultiAgentAlgorithmMixin:
 
     def set_env(self, env: GymEnv, force_reset: bool = True) -> None:
         layout = self._check_layout(env)  # type: ignore[arg-type]
+        if layout.n_copies * layout.n_agents != self.n_envs:
+            # SB3 asserts this with flat env counts ("5 != 10"); say it in copies, and what to do instead.
+            raise ValueError(
+                f"set_env needs the model's number of env copies: the env has n_copies={layout.n_copies} "
+                f"({layout.n_agents} agents each), the model {self.n_envs // layout.n_agents}. For another number, "
+                f"save the model and load it with the new env: `{type(self).__name__}.load(path, env=env)`."
+            )
         super().set_env(env, force_reset=force_reset)  # type: ignore[misc]
         self.env_layout = layout
         self._on_new_episodes(True)
