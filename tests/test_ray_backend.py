@@ -156,11 +156,12 @@ def test_ray_sweep_resubmits_jobs_whose_worker_died_and_reports_failures(ray_clu
     logs = tmp_path / "logs"
     tiny = TINY_TRAIN["ppo"]
     flaky = ScriptedJob("ppo", "pistonball_5", 0, EPISODES, tiny, str(tmp_path / "flaky"), kill_first="worker")
-    # image_size 0 is rejected when the env is built: train exits 1 after writing config.yml and command.txt.
+    # image_size 0 is rejected when the env is built: train exits 2 (a usage error) after writing config.yml and
+    # command.txt.
     failing = ScriptedJob("ppo", "pistonball_5", 1, EPISODES, {**tiny, "image_size": 0}, str(tmp_path / "failing"))
     unshared = UnsharedJob("ppo", "pistonball_5", 3, EPISODES)
     results = run_sweep([flaky, failing, unshared], logs, RecordingRayBackend())
-    assert [(result.job, result.returncode) for result in results] == [(flaky, 0), (failing, 1), (unshared, BACKEND_FAILURE)]
+    assert [(result.job, result.returncode) for result in results] == [(flaky, 0), (failing, 2), (unshared, BACKEND_FAILURE)]
 
     # The worker died on the first attempt, taking its process along; the second attempt deleted the
     # half-written folder and trained from scratch.
