@@ -46,15 +46,21 @@ def measure_learn(model: Any, warmup: int, measure: int) -> float:
     return (model.num_timesteps - start_steps) / (time.perf_counter() - start)
 
 
-def time_updates(model: Any, n_updates: int) -> float:
-    """Median seconds of one ``train`` gradient step."""
-    model.train(gradient_steps=2, batch_size=model.batch_size)  # warm-up (allocations, oneDNN kernels)
+def update_times(model: Any, n_updates: int, batch_size: int | None = None) -> list[float]:
+    """Seconds of each of ``n_updates`` ``train`` gradient steps on ``batch_size`` windows (default: the model's)."""
+    batch_size = model.batch_size if batch_size is None else batch_size
     times = []
     for _ in range(n_updates):
         start = time.perf_counter()
-        model.train(gradient_steps=1, batch_size=model.batch_size)
+        model.train(gradient_steps=1, batch_size=batch_size)
         times.append(time.perf_counter() - start)
-    return float(np.median(times))
+    return times
+
+
+def time_updates(model: Any, n_updates: int) -> float:
+    """Median seconds of one ``train`` gradient step."""
+    model.train(gradient_steps=2, batch_size=model.batch_size)  # warm-up (allocations, oneDNN kernels)
+    return float(np.median(update_times(model, n_updates)))
 
 
 def build_off_policy(algo_class: type, **kwargs: Any) -> Callable[..., Any]:

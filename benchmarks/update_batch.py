@@ -17,12 +17,16 @@ Run it alone on the machine.
 import argparse
 import collections
 import functools
-import time
 from collections.abc import Callable
 from typing import Any
 
 import numpy as np
-from throughput import cpu_description, cpu_ticks, steal_report  # benchmarks/ is the script's folder, so it is on sys.path
+from throughput import (  # benchmarks/ is the script's folder, so it is on sys.path
+    cpu_description,
+    cpu_ticks,
+    steal_report,
+    update_times,
+)
 from torch.utils._python_dispatch import TorchDispatchMode
 from update_phases import instrument, warm_model
 
@@ -40,10 +44,7 @@ def time_batches(model: CLWPO, batches: list[int], repeats: int) -> None:
         for batch in batches:
             model.imagination_batch_size = imagination_starts(batch)
             model.train(gradient_steps=1, batch_size=batch)  # this size's kernels and allocations
-            for _ in range(3):
-                start = time.perf_counter()
-                model.train(gradient_steps=1, batch_size=batch)
-                times[batch].append(time.perf_counter() - start)
+            times[batch] += update_times(model, 3, batch)
     reference = float(np.median(times[16])) if 16 in times else None
     print(f"{'windows':>7}  {'imagined starts':>15}  {'ms/update':>9}  {'ms/window':>9}  {'x time at 16':>12}")
     for batch in batches:

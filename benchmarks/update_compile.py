@@ -24,12 +24,16 @@ Run it alone on the machine.
 
 import argparse
 import statistics
-import time
 from collections.abc import Callable
 from typing import Any
 
 import torch as th
-from throughput import cpu_description, cpu_ticks, steal_report  # benchmarks/ is the script's folder, so it is on sys.path
+from throughput import (  # benchmarks/ is the script's folder, so it is on sys.path
+    cpu_description,
+    cpu_ticks,
+    steal_report,
+    update_times,
+)
 from update_phases import MODULE_FUNCTIONS, warm_model
 
 import sb3_clwpo.clwpo.clwpo as clwpo_module
@@ -72,16 +76,8 @@ def main() -> None:
         for (owner, name), functions in pairs.items():
             setattr(owner, name, functions[compiled])
 
-    def updates(count: int) -> list[float]:
-        times = []
-        for _ in range(count):
-            start = time.perf_counter()
-            model.train(gradient_steps=1, batch_size=model.batch_size)
-            times.append(time.perf_counter() - start)
-        return times
-
     use(True)
-    first = sum(updates(args.first_updates))
+    first = sum(update_times(model, args.first_updates))
     precision = "fp32" if args.no_mixed_precision else "bf16 autocast"
     print(f"$ python benchmarks/update_compile.py --target {args.target} --task {args.task}")
     print(f"machine: {cpu_description()}, {th.get_num_threads()} torch threads, torch {th.__version__}, {precision}")
@@ -90,9 +86,9 @@ def main() -> None:
     ratios = []
     for index in range(args.rounds):
         use(False)
-        eager = statistics.median(updates(args.repeats))
+        eager = statistics.median(update_times(model, args.repeats))
         use(True)
-        compiled = statistics.median(updates(args.repeats))
+        compiled = statistics.median(update_times(model, args.repeats))
         ratios.append(eager / compiled)
         print(f"{index:5d}  {eager * 1e3:8.1f}  {compiled * 1e3:11.1f}  {ratios[-1]:16.2f}")
     print(f"median eager / compiled: {statistics.median(ratios):.2f}")
