@@ -15,6 +15,7 @@ def test_actor_loss_hand_value_and_gradient_through_the_returns() -> None:
         mask=th.ones(1, 1, 2),
         weights=th.tensor([[[1.0, 0.5]]]),
         entropy=th.tensor([[[0.3, 0.4]]]),
+        agents=th.tensor([[0, 1]]),
     )
     loss = imagination_actor_loss(imagination, th.tensor([0.1, 0.2]), return_scale=2.0)
     # -(w (R / S + alpha H)) summed, over the 2 masked entries.

@@ -44,7 +44,9 @@ def test_soft_td_target_bootstraps_unless_terminated() -> None:
 
 
 def test_critic_input_layout(tiny_kwargs) -> None:
-    model = MASAC("CnnPolicy", tiny_env(n_envs=1), **tiny_kwargs(MASAC))
+    kwargs = tiny_kwargs(MASAC)
+    kwargs["policy_kwargs"] = {**kwargs.get("policy_kwargs", {}), "critic_type": "joint"}
+    model = MASAC("CnnPolicy", tiny_env(n_envs=1), **kwargs)
     critic = model.policy.critic
     features = th.arange(5 * 16, dtype=th.float32).reshape(1, 5 * 16)  # joint state: all agents' features
     actions = th.nn.functional.one_hot(th.tensor([[0, 1, 2, 0, 1]]), 3).float()

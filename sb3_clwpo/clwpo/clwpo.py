@@ -19,6 +19,7 @@ from sb3_clwpo.clwpo.imagination import (
     imagination_entropy_weight,
     imagination_value_loss,
     imagine,
+    imagined_agents,
 )
 from sb3_clwpo.clwpo.latent_world_loss import CVBLoss, cvb_loss
 from sb3_clwpo.clwpo.policies import CLWPOPolicy, CnnPolicy, MlpPolicy
@@ -91,6 +92,9 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
     :param imagination_batch_size: Number of posterior states (of the ``B * T`` in a batch) that imagination
         starts from, drawn at random each update; None: all of them. Imagination costs ``n`` trajectories
         per start, so this bounds its share of an update on CPU
+    :param n_imagined: Agents whose own trajectories are imagined from each start: every agent in a team of at most
+        this many, else this many drawn at random per start. Each trajectory steps the whole team, so imagining all
+        ``n`` costs ``n^2`` per start; a fixed number keeps the cost linear in the team. None: every agent
     :param model_free_weight: ``alpha_HPO``, weight of the MASAC actor loss in the HPO objective (0: CLWPO-image)
     :param imagination: Self-imagination (Eq. 10-12) in the HPO objective. False gives CLWPO-masac, Fig. 5(c)'s
         "MASAC only" arm: MASAC on the learned features alone, without imagination and the value functions only
@@ -160,6 +164,7 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
         rollout_length: str = "adaptive",
         rollout_k: int = 5,
         imagination_batch_size: int | None = 64,
+        n_imagined: int | None = 5,
         model_free_weight: float = 1.0,
         imagination: bool = True,
         contrastive: bool = True,
@@ -190,6 +195,7 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
             raise ValueError(f"rollout_length must be 'adaptive' (Eq. 10) or 'fixed', got {rollout_length!r}.")
         check_number("rollout_k", rollout_k, 1, integer=True, hint=" (imagined steps)")
         check_number("imagination_batch_size", imagination_batch_size, 1, integer=True, allow_none=True)
+        check_number("n_imagined", n_imagined, 1, integer=True, allow_none=True)
         check_number("model_free_weight (alpha_HPO)", model_free_weight)
         if not isinstance(imagination, bool | np.bool_):
             raise ValueError(f"imagination must be True (HPO) or False (CLWPO-masac, MASAC only), got {imagination!r}.")
@@ -238,6 +244,7 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
         self.value_tau, self.lam = value_tau, lam
         self.rollout_length, self.rollout_k, self.model_free_weight = rollout_length, int(rollout_k), float(model_free_weight)
         self.imagination_batch_size, self.imagination = imagination_batch_size, bool(imagination)
+        self.n_imagined = n_imagined
         self.kl_scale, self.vae_kl_scale, self.free_nats, self.error_decay = kl_scale, vae_kl_scale, free_nats, error_decay
         self.critic_representation_weight = float(critic_representation_weight)
         self.kl_balance, self.contrastive_temperature = float(kl_balance), float(contrastive_temperature)
@@ -465,8 +472,11 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
             rows = th.randperm(n_starts, device=self.device)[: self.imagination_batch_size]
             start = ImaginationStart(*(x[rows] for x in start))
             start_active = start_active[rows]
-        imagined = imagine(self.policy, start, horizons, self.gamma, self.lam)
-        return imagined._replace(mask=imagined.mask * start_active)
+        agents = None
+        if self.n_imagined is not None and self.n_imagined < self.n_agents:
+            agents = imagined_agents(start.global_latent.shape[0], self.n_agents, self.n_imagined, self.device)
+        imagined = imagine(self.policy, start, horizons, self.gamma, self.lam, agents)
+        return imagined._replace(mask=imagined.mask * start_active.gather(1, imagined.agents))
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
         state_dicts = [

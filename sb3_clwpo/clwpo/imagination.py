@@ -8,8 +8,10 @@ embedding head after the first step; agent ``i`` acts with its own actor on ``f^
 teammate models predict the others' actions from ``f^j``; the transition gives the next global latent,
 the VAE decoder the next local latents ``s^j``, the GRU (f2) the next ``h^j`` from ``[s^j, a^j]``, the
 reward head agent ``i``'s reward and the continuation head the probability that the episode goes on. The
-``n`` trajectories of one start run as one batch (axis ``self``), so imagination costs one network call
-per step for all agents.
+``n`` trajectories of one start run as one batch, so imagination costs one network call per step for all
+agents; each trajectory steps the whole team, so a team of more than ``n_imagined`` agents imagines the
+trajectories of ``n_imagined`` agents drawn at random per start (``imagined_agents``), which keeps the cost
+linear in the team.
 
 The actor of agent ``i`` is trained by the analytic gradient of its lambda-returns through the model, as the
 paper says (straight-through one-hot samples for discrete actions, reparameterised ones for continuous
@@ -42,13 +44,19 @@ class ImaginationStart(NamedTuple):
 
 
 class Imagination(NamedTuple):
-    """Imagined trajectories of every agent and the quantities the actor and value losses need."""
+    """
+    Imagined trajectories and the quantities the actor and value losses need.
 
-    features: th.Tensor  # (H + 1, N, n_self, n, F): every agent's features along agent i's trajectory, detached
-    returns: th.Tensor  # (H, N, n): V_lambda(s_tau) of agent i (0 beyond h_i), differentiable in the actor
-    mask: th.Tensor  # (H, N, n): 1 for tau < h_i
-    weights: th.Tensor  # (H, N, n): probability that the trajectory is still alive at tau (detached)
-    entropy: th.Tensor  # (H, N, n): entropy of agent i's own action at tau
+    Trajectory ``k`` of start ``b`` is agent ``agents[b, k]``'s own: ``m = n`` trajectories per start (every agent,
+    ``agents[b] = 0..n-1``) or a random subset of ``m < n`` agents per start (``imagine``'s ``n_imagined``).
+    """
+
+    features: th.Tensor  # (H + 1, N, m, n, F): every agent's features along each trajectory, detached
+    returns: th.Tensor  # (H, N, m): V_lambda(s_tau) of the trajectory's agent (0 beyond its h_i), differentiable
+    mask: th.Tensor  # (H, N, m): 1 for tau < h_i
+    weights: th.Tensor  # (H, N, m): probability that the trajectory is still alive at tau (detached)
+    entropy: th.Tensor  # (H, N, m): entropy of the trajectory's agent's own action at tau
+    agents: th.Tensor  # (N, m) long: whose trajectory each one is
 
 
 @contextlib.contextmanager
@@ -64,63 +72,94 @@ def frozen(*modules: nn.Module) -> Iterator[None]:
             param.requires_grad_(True)
 
 
+def imagined_agents(n_starts: int, n_agents: int, n_imagined: int | None, device: th.device) -> th.Tensor:
+    """
+    Whose trajectories ``imagine`` rolls out from each start: ``(N, m)`` agent indices.
+
+    Every agent (``0..n-1`` in order) when ``n_imagined`` is None or at least ``n``; otherwise ``n_imagined``
+    distinct agents drawn at random for each start. One trajectory steps the whole team, so ``n`` trajectories per
+    start cost ``n^2``; a fixed ``m`` keeps imagination linear in the team while every agent's actor still learns
+    from ``m / n`` of the starts.
+    """
+    if n_imagined is None or n_imagined >= n_agents:
+        return th.arange(n_agents, device=device).expand(n_starts, -1)
+    return th.rand(n_starts, n_agents, device=device).argsort(dim=1)[:, :n_imagined]
+
+
 def imagine(
     policy: "CLWPOPolicy",
     start: ImaginationStart,
     horizons: th.Tensor,
     gamma: float,
     lam: float,
+    agents: th.Tensor | None = None,
 ) -> Imagination:
     """
-    Roll out every agent's imagination from ``start`` (Eq. 11's ``E_{p_theta, pi_i}``).
+    Roll out the agents' imagination from ``start`` (Eq. 11's ``E_{p_theta, pi_i}``).
 
     :param policy: The CLWPO policy (world model, actors, teammate models, value targets)
     :param start: The posterior states to start from
     :param horizons: ``(n,)`` rollout length ``h_i`` of each agent (Eq. 10)
     :param gamma: Discount factor
     :param lam: Lambda of the lambda-returns
+    :param agents: ``(N, m)`` whose own trajectory to imagine from each start (``imagined_agents``); None: every agent's
     """
     n, head, representation = policy.n_agents, policy.head, policy.representation
+    n_starts = start.global_latent.shape[0]
+    every_agent = agents is None
+    if agents is None:
+        agents = imagined_agents(n_starts, n, None, start.global_latent.device)
+    n_self = agents.shape[1]
     max_h = int(horizons.max())
-    eye = th.eye(n, device=start.global_latent.device)
-    own_mask, mate_mask = eye.unsqueeze(-1), (1.0 - eye).unsqueeze(-1)
+    own_mask = th.nn.functional.one_hot(agents, n).float().unsqueeze(-1)  # (N, m, n, 1): the trajectory's own agent
+    mate_mask = 1.0 - own_mask
 
     def per_trajectory(x: th.Tensor) -> th.Tensor:
-        # (N, ...) -> (N, self, ...): the same start for each agent's own trajectory.
-        return x.detach().float().unsqueeze(1).expand(-1, n, *x.shape[1:])
+        # (N, ...) -> (N, m, ...): the same start for each imagined trajectory.
+        return x.detach().float().unsqueeze(1).expand(-1, n_self, *x.shape[1:])
+
+    def own_part(x: th.Tensor) -> th.Tensor:
+        # (..., N, m, n) -> (..., N, m): the entry of each trajectory's own agent.
+        return x.gather(-1, agents.expand(*x.shape[:-1]).unsqueeze(-1)).squeeze(-1)
 
     state, hidden, local, embed = (per_trajectory(x) for x in start)
-    features = [representation.features(hidden, local, embed)]  # each (N, self, n, F)
+    features = [representation.features(hidden, local, embed)]  # each (N, m, n, F)
     rewards, continues, entropies = [], [], []
     with frozen(policy.representation, policy.world, policy.teammates, policy.value_target):
         for _ in range(max_h):
-            # Trajectory i needs only agent i's actor on its own features f^i: the diagonal.
-            own_input = features[-1].diagonal(dim1=1, dim2=2).movedim(-1, 1)  # (N, n, F)
-            own = policy.act(own_input)
-            # Row i of the features is what agent i imagines, so agent i's model of j reads f^j of trajectory i.
+            if every_agent:
+                # Trajectory i needs only agent i's actor on its own features f^i: the diagonal.
+                own = policy.act(features[-1].diagonal(dim1=1, dim2=2).movedim(-1, 1))  # (N, n, ...)
+                own_action, own_entropy = own.encoded.unsqueeze(2), own.entropy()
+            else:
+                # The actors' weights are per agent, so each runs on its own features of every trajectory; only the
+                # trajectory's own agent acts with it, and its action alone carries gradient.
+                own = policy.act(features[-1])  # (N, m, n, ...)
+                own_action, own_entropy = own.encoded, own_part(own.entropy())
+            # Row k of the features is what its agent imagines, so that agent's model of j reads f^j of trajectory k.
             mates = head.sample(policy.teammate_params(features[-1]))
-            joint = own_mask * own.encoded.unsqueeze(2) + mate_mask * mates.encoded  # (N, self, n, A)
+            joint = own_mask * own_action + mate_mask * mates.encoded  # (N, m, n, A)
             with policy.autocast():
                 next_hidden = representation.recur(hidden, local, joint).float()
                 state = policy.world.step(state, joint).float()
                 reward = policy.world.predict_reward(state)
                 cont = th.sigmoid(policy.world.continuation(state).float()).squeeze(-1)
-                local = representation.decode_local(state).float()  # (N, self, n, Z)
+                local = representation.decode_local(state).float()  # (N, m, n, Z)
                 embed = representation.predict_embed(next_hidden, local).float()
             hidden = next_hidden
             features.append(representation.features(hidden, local, embed))
-            rewards.append(reward.diagonal(dim1=-2, dim2=-1))  # agent i's reward in its own trajectory
+            rewards.append(own_part(reward))  # the own agent's reward in its trajectory
             continues.append(cont)
-            entropies.append(own.entropy())
-        all_features = th.stack(features)  # (H + 1, N, self, n, F)
+            entropies.append(own_entropy)
+        all_features = th.stack(features)  # (H + 1, N, m, n, F)
         # Frozen, but not without gradient: v(s_h) bootstraps the returns the actor is trained through.
         with policy.autocast():
-            values = policy.value_target(all_features.flatten(-2)).float().diagonal(dim1=-2, dim2=-1)  # (H + 1, N, n)
+            values = own_part(policy.value_target(all_features.flatten(-2)).float())  # (H + 1, N, m)
     cont_stack = th.stack(continues)
-    returns, mask = lambda_returns(th.stack(rewards), values, cont_stack, gamma, lam, horizons)
+    returns, mask = lambda_returns(th.stack(rewards), values, cont_stack, gamma, lam, horizons[agents])
     # Weight step tau by the probability that the imagined episode has not ended before it (Dreamer).
     alive = th.cat([th.ones_like(cont_stack[:1]), th.cumprod(cont_stack[:-1], dim=0)]).detach()
-    return Imagination(all_features.detach(), returns, mask, alive, th.stack(entropies))
+    return Imagination(all_features.detach(), returns, mask, alive, th.stack(entropies), agents)
 
 
 def imagination_entropy_weight(ent_coef: th.Tensor, model_free_weight: float) -> th.Tensor:
@@ -143,13 +182,14 @@ def imagination_actor_loss(imagination: Imagination, ent_coef: th.Tensor, return
     :param return_scale: The divisor ``S >= 1`` of the returns (``ReturnNormalizer.scale``)
     """
     weights = imagination.weights * imagination.mask
-    objective = imagination.returns / return_scale + ent_coef * imagination.entropy
+    objective = imagination.returns / return_scale + ent_coef[imagination.agents] * imagination.entropy
     return -(weights * objective).sum() / imagination.mask.sum().clamp(min=1.0)
 
 
 def imagination_value_loss(policy: "CLWPOPolicy", imagination: Imagination) -> th.Tensor:
     """Eq. 12: regress ``v_psi_i`` (on all agents' features) on the detached lambda-returns of agent ``i``'s ``h_i`` steps."""
     with policy.autocast():
-        values = policy.value(imagination.features[:-1].flatten(-2)).float().diagonal(dim1=-2, dim2=-1)
+        values = policy.value(imagination.features[:-1].flatten(-2)).float()  # (H, N, m, n)
+    values = values.gather(-1, imagination.agents.expand(*values.shape[:-1]).unsqueeze(-1)).squeeze(-1)
     weights = imagination.weights * imagination.mask
     return (0.5 * weights * (values - imagination.returns.detach()) ** 2).sum() / imagination.mask.sum().clamp(min=1.0)

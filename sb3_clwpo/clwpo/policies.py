@@ -18,10 +18,10 @@ from gymnasium import spaces
 from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
 
 from sb3_clwpo.clwpo.world_model import AgentState, LatentWorld, RepresentationModel, layer_norm_mlp
+from sb3_clwpo.common.attention_critic import make_critic
 from sb3_clwpo.common.distributions import ActionSample, CategoricalHead, make_action_head
 from sb3_clwpo.common.layers import AgentMLP
 from sb3_clwpo.common.policies import MultiAgentPolicy
-from sb3_clwpo.common.soft_actor_critic import JointCritic
 
 NumpyState = tuple[np.ndarray, np.ndarray, np.ndarray]
 
@@ -46,6 +46,9 @@ class CLWPOPolicy(MultiAgentPolicy):
     :param share_agent_params: One set of per-agent weights for all agents (critics included: then one critic network,
         told apart by a one-hot agent id)
     :param world_model_lr: Learning rate of the representation model and latent world
+    :param critic_type: ``"attention"``: each agent's critic reads its own features and an attention summary of
+        its teammates (linear in the team); ``"joint"``: every agent's features side by side (``n^2`` in the team;
+        ``common/attention_critic.py``)
     :param mixed_precision: Run network passes under bf16 autocast
     :param optimizer_class: Optimizer class
     :param optimizer_kwargs: Optimizer keyword arguments
@@ -68,6 +71,7 @@ class CLWPOPolicy(MultiAgentPolicy):
         contrastive: bool = True,
         share_agent_params: bool = False,
         world_model_lr: float = 3e-4,
+        critic_type: str = "attention",
         mixed_precision: bool = False,
         optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
         optimizer_kwargs: dict[str, Any] | None = None,
@@ -88,6 +92,7 @@ class CLWPOPolicy(MultiAgentPolicy):
         # row: 128 units and a 128-d e^i cut a pistonball_5 update from 0.78 to 0.46 s without slower learning.
         self.net_arch = net_arch if net_arch is not None else [128, 128]
         self.contrastive, self.share_agent_params = contrastive, share_agent_params
+        self.critic_type = critic_type
         self.world_model_lr, self.mixed_precision = world_model_lr, mixed_precision
         self.head = make_action_head(action_space)
         self._build(lr_schedule)
@@ -118,8 +123,8 @@ class CLWPOPolicy(MultiAgentPolicy):
         # Agent i's twin critics Q^m_{w_i} (Eq. 3-4) over (every agent's features, teammates' actions, agent id): one
         # network per agent, as the paper's w_i. One network shared by all agents (0.2.0a0 before screen 24) left the
         # failing pistonball seeds' critics with action gaps below the temperature (docs/experiments.md).
-        self.critic = JointCritic(n, n * feature_dim, action_dim, n_q, self.net_arch, 2, shared=shared)
-        self.critic_target = JointCritic(n, n * feature_dim, action_dim, n_q, self.net_arch, 2, shared=shared)
+        self.critic = make_critic(self.critic_type, n, feature_dim, action_dim, n_q, self.net_arch, 2, shared)
+        self.critic_target = make_critic(self.critic_type, n, feature_dim, action_dim, n_q, self.net_arch, 2, shared)
         self.critic_target.load_state_dict(self.critic.state_dict())
         self.critic_target.requires_grad_(False)
         # State values v_psi_i of Eq. 12 on every agent's features, one output per agent, with a slow target.
@@ -153,6 +158,7 @@ class CLWPOPolicy(MultiAgentPolicy):
             net_arch=self.net_arch,
             contrastive=self.contrastive,
             share_agent_params=self.share_agent_params,
+            critic_type=self.critic_type,
             world_model_lr=self.world_model_lr,
             mixed_precision=self.mixed_precision,
         )

@@ -12,6 +12,7 @@ import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.policies import BasePolicy
 
+from sb3_clwpo.common.attention_critic import TeamAttentionCritic
 from sb3_clwpo.common.precision import autocast
 from sb3_clwpo.common.soft_actor_critic import JointCritic
 
@@ -37,8 +38,8 @@ class MultiAgentPolicy(BasePolicy):
 
     n_agents: int
     mixed_precision: bool
-    critic: JointCritic
-    critic_target: JointCritic
+    critic: TeamAttentionCritic | JointCritic
+    critic_target: TeamAttentionCritic | JointCritic
 
     def __init__(
         self,

@@ -12,11 +12,11 @@ import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
 
+from sb3_clwpo.common.attention_critic import make_critic
 from sb3_clwpo.common.distributions import ActionSample, CategoricalHead, make_action_head
 from sb3_clwpo.common.encoders import make_agent_encoder
 from sb3_clwpo.common.layers import AgentMLP
 from sb3_clwpo.common.policies import MultiAgentPolicy
-from sb3_clwpo.common.soft_actor_critic import JointCritic
 
 
 class MASACPolicy(MultiAgentPolicy):
@@ -31,6 +31,9 @@ class MASACPolicy(MultiAgentPolicy):
     :param net_arch: Hidden sizes of actors and critics
     :param share_agent_params: One set of encoder/actor/critic weights for all agents
     :param n_critics: Number of critics per agent
+    :param critic_type: ``"attention"``: each agent's critic reads its own features and an attention summary of
+        its teammates (linear in the team); ``"joint"``: every agent's features side by side (``n^2`` in the team;
+        ``common/attention_critic.py``)
     :param mixed_precision: Run network passes under bf16 autocast
     :param optimizer_class: Optimizer class
     :param optimizer_kwargs: Optimizer keyword arguments
@@ -48,6 +51,7 @@ class MASACPolicy(MultiAgentPolicy):
         net_arch: list[int] | None = None,
         share_agent_params: bool = False,
         n_critics: int = 2,
+        critic_type: str = "attention",
         mixed_precision: bool = False,
         optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
         optimizer_kwargs: dict[str, Any] | None = None,
@@ -63,6 +67,7 @@ class MASACPolicy(MultiAgentPolicy):
         self.n_agents, self.features_dim = n_agents, features_dim
         self.net_arch = net_arch if net_arch is not None else [256, 256]
         self.share_agent_params, self.n_critics, self.mixed_precision = share_agent_params, n_critics, mixed_precision
+        self.critic_type = critic_type
         self.head = make_action_head(action_space)
         self._build(lr_schedule)
 
@@ -74,10 +79,10 @@ class MASACPolicy(MultiAgentPolicy):
             self.encoder.to(memory_format=th.channels_last)  # type: ignore[call-overload]
         self.actor = AgentMLP(n, self.features_dim, self.net_arch, self.head.n_outputs, shared=shared)
         n_q = self.head.n_actions if isinstance(self.head, CategoricalHead) else 1
-        # The critics' joint state is every agent's features side by side.
-        state_dim = n * self.features_dim
-        self.critic = JointCritic(n, state_dim, self.head.action_dim, n_q, self.net_arch, self.n_critics, shared)
-        self.critic_target = JointCritic(n, state_dim, self.head.action_dim, n_q, self.net_arch, self.n_critics, shared)
+        # The critics read every agent's features (common/attention_critic.py).
+        critic_args = (n, self.features_dim, self.head.action_dim, n_q, self.net_arch, self.n_critics, shared)
+        self.critic = make_critic(self.critic_type, *critic_args)
+        self.critic_target = make_critic(self.critic_type, *critic_args)
         self.critic_target.load_state_dict(self.critic.state_dict())
         self.critic_target.requires_grad_(False)
         self.actor_optimizer = self.optimizer_class(self.actor.parameters(), lr=lr_schedule(1), **self.optimizer_kwargs)  # type: ignore[call-arg]
@@ -93,6 +98,7 @@ class MASACPolicy(MultiAgentPolicy):
             net_arch=self.net_arch,
             share_agent_params=self.share_agent_params,
             n_critics=self.n_critics,
+            critic_type=self.critic_type,
             mixed_precision=self.mixed_precision,
         )
         return data
