@@ -158,3 +158,37 @@ def test_n_imagined_bounds_the_trajectories_per_start(filled: CLWPO, monkeypatch
     filled.n_imagined = 5
     with pytest.raises(ValueError, match="n_imagined"):
         CLWPO("CnnPolicy", tiny_env(), **{**TINY_CLWPO, "n_imagined": 0})
+
+
+@pytest.mark.parametrize("algo", ["masac", "clwpo"])
+def test_a_save_from_before_the_attention_critic_loads_its_joint_critic(algo: str, tiny_kwargs, tmp_path) -> None:
+    from sb3_clwpo import MASAC
+
+    model_class = {"masac": MASAC, "clwpo": CLWPO}[algo]
+    kwargs = tiny_kwargs(model_class)
+    env = tiny_env(n_envs=1)
+    fresh = model_class("CnnPolicy", env, **kwargs)
+    assert fresh.policy_kwargs["critic_type"] == "attention"  # recorded, so its save loads as attention
+    fresh.save(tmp_path / "fresh")
+    assert isinstance(model_class.load(tmp_path / "fresh", env=env).policy.critic, TeamAttentionCritic)
+    kwargs["policy_kwargs"] = {**kwargs["policy_kwargs"], "critic_type": "joint"}
+    old = model_class("CnnPolicy", env, **kwargs)
+    del old.policy_kwargs["critic_type"]  # what a save from before the setting holds
+    old.save(tmp_path / "old")
+    loaded = model_class.load(tmp_path / "old", env=env)
+    assert isinstance(loaded.policy.critic, JointCritic)
+    obs = env.reset()
+    th.testing.assert_close(loaded.policy.critic.q_networks[0][0].weight, old.policy.critic.q_networks[0][0].weight)
+    np_actions = loaded.predict(obs, deterministic=True)[0]
+    assert np_actions.shape[0] == obs.shape[0]
+
+
+def test_a_shared_actor_tells_the_agents_apart_by_their_id() -> None:
+    model = CLWPO("CnnPolicy", tiny_env(n_envs=1), **{**TINY_CLWPO, "policy_kwargs": {
+        **TINY_CLWPO["policy_kwargs"], "share_agent_params": True}})  # fmt: skip
+    policy = model.policy
+    assert policy.actor[0].weight.shape[0] == 1  # one set of weights
+    same = th.randn(1, 1, policy.representation.feature_dim).expand(3, 5, -1)  # every agent sees the same features
+    params = policy.actor_params(same)
+    assert float((params[:, 0] - params[:, 1]).abs().max()) > 1e-4
+    th.testing.assert_close(params[0], params[2])

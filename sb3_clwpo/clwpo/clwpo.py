@@ -26,6 +26,7 @@ from sb3_clwpo.clwpo.policies import CLWPOPolicy, CnnPolicy, MlpPolicy
 from sb3_clwpo.clwpo.return_normalization import ReturnNormalizer
 from sb3_clwpo.clwpo.teammate_models import teammate_errors, teammate_loss
 from sb3_clwpo.clwpo.world_model import Posterior
+from sb3_clwpo.common.attention_critic import DEFAULT_CRITIC_TYPE
 from sb3_clwpo.common.masking import masked_mean
 from sb3_clwpo.common.multi_agent import check_finite, check_number
 from sb3_clwpo.common.off_policy import MultiAgentOffPolicyAlgorithm
@@ -139,6 +140,8 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
     :param _init_setup_model: Build the networks at construction
     """
 
+    # Saves from before the attention critic were trained with the joint one.
+    earlier_policy_defaults: ClassVar[dict[str, Any]] = {"critic_type": "joint"}
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"CnnPolicy": CnnPolicy, "MlpPolicy": MlpPolicy}
     earlier_sizes_hint: ClassVar[str] = (
         ', with {"embed_dim": 256, "net_arch": [256, 256]} for a CLWPO saved before the lean heads of 0.2.0a0'
@@ -216,7 +219,13 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
         for key, argument in (("contrastive", "contrastive"), ("world_model_lr", "world_model_learning_rate")):
             if key in (policy_kwargs or {}):
                 raise ValueError(f"Pass {argument}=... to CLWPO itself, not policy_kwargs[{key!r}].")
-        policy_kwargs = {"contrastive": contrastive, "world_model_lr": world_model_learning_rate, **(policy_kwargs or {})}
+        policy_kwargs = {
+            "contrastive": contrastive,
+            "world_model_lr": world_model_learning_rate,
+            # Recorded in every save, so that load tells it from the joint critic of earlier saves.
+            "critic_type": DEFAULT_CRITIC_TYPE,
+            **(policy_kwargs or {}),
+        }
         super().__init__(
             policy,
             env,

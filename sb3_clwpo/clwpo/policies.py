@@ -18,7 +18,7 @@ from gymnasium import spaces
 from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
 
 from sb3_clwpo.clwpo.world_model import AgentState, LatentWorld, RepresentationModel, layer_norm_mlp
-from sb3_clwpo.common.attention_critic import make_critic
+from sb3_clwpo.common.attention_critic import DEFAULT_CRITIC_TYPE, make_critic
 from sb3_clwpo.common.distributions import ActionSample, CategoricalHead, make_action_head
 from sb3_clwpo.common.layers import AgentMLP
 from sb3_clwpo.common.policies import MultiAgentPolicy
@@ -43,8 +43,8 @@ class CLWPOPolicy(MultiAgentPolicy):
     :param mlp_dim: Hidden size of the world-model MLPs
     :param net_arch: Hidden sizes of actors, teammate models, critics and values (default ``[128, 128]``)
     :param contrastive: InfoNCE state model (True) or pixel reconstruction (False, CLWPO-rec_obs)
-    :param share_agent_params: One set of per-agent weights for all agents (critics included: then one critic network,
-        told apart by a one-hot agent id)
+    :param share_agent_params: One set of per-agent weights for all agents (critics included: then one critic network;
+        the critics and the actor tell the agents apart by a one-hot id)
     :param world_model_lr: Learning rate of the representation model and latent world
     :param critic_type: ``"attention"``: each agent's critic reads its own features and an attention summary of
         its teammates (linear in the team); ``"joint"``: every agent's features side by side (``n^2`` in the team;
@@ -55,6 +55,7 @@ class CLWPOPolicy(MultiAgentPolicy):
     """
 
     encoder_type = "CnnPolicy"
+    agent_ids: th.Tensor
 
     def __init__(
         self,
@@ -71,7 +72,7 @@ class CLWPOPolicy(MultiAgentPolicy):
         contrastive: bool = True,
         share_agent_params: bool = False,
         world_model_lr: float = 3e-4,
-        critic_type: str = "attention",
+        critic_type: str = DEFAULT_CRITIC_TYPE,
         mixed_precision: bool = False,
         optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
         optimizer_kwargs: dict[str, Any] | None = None,
@@ -113,7 +114,10 @@ class CLWPOPolicy(MultiAgentPolicy):
         )  # fmt: skip
         feature_dim = self.representation.feature_dim
         # LayerNorm in the hidden layers keeps the heads well conditioned whatever the features' scale (DreamerV3).
-        self.actor = AgentMLP(n, feature_dim, self.net_arch, self.head.n_outputs, shared=shared, layer_norm=True)
+        # A shared actor tells the agents apart by a one-hot id (MAPPO's parameter sharing): teammates can see alike.
+        actor_input = feature_dim + (n if shared else 0)
+        self.actor = AgentMLP(n, actor_input, self.net_arch, self.head.n_outputs, shared=shared, layer_norm=True)
+        self.register_buffer("agent_ids", th.eye(n), persistent=False)
         # The model of teammate j (Eq. 8-9) is network j, used by every agent i != j. Agent i's own models pi_hat_{i->j}
         # of the paper would be n - 1 copies of each: trained on the same (f^j, a^j) with the same loss, they differ
         # only in their initialisation, and their n^2 networks took 16-19% of a 20-agent update (docs/departures.md).
@@ -165,11 +169,16 @@ class CLWPOPolicy(MultiAgentPolicy):
         return data
 
     # --- networks -----------------------------------------------------------------------------
+    def actor_params(self, features: th.Tensor) -> th.Tensor:
+        """The action distributions' parameters of every agent from its own features (bf16 under autocast)."""
+        if self.share_agent_params:
+            features = th.cat([features, self.agent_ids.to(features.dtype).expand(*features.shape[:-1], -1)], dim=-1)
+        with self.autocast():
+            return self.actor(features)
+
     def act(self, features: th.Tensor, deterministic: bool = False) -> ActionSample:
         """Each agent's action from its own features ``f^i = [h^i, s^i, e^i]`` only (decentralised execution)."""
-        with self.autocast():
-            params = self.actor(features)
-        return self.head.sample(params, deterministic)
+        return self.head.sample(self.actor_params(features), deterministic)
 
     def teammate_params(self, features: th.Tensor) -> th.Tensor:
         """

@@ -54,8 +54,7 @@ def teammate_loss(
 def teammate_errors(policy: "CLWPOPolicy", features: th.Tensor, model_params: th.Tensor) -> th.Tensor:
     """``eps_ij``: how far agent i's model of j is from j's current policy on these features, ``(n, n)``."""
     with th.no_grad():
-        with policy.autocast():
-            policy_params = policy.actor(features.detach()).float()
+        policy_params = policy.actor_params(features.detach()).float()
         # Every agent's model of j is the same network, so row i of the (i, j) matrix repeats the per-teammate errors.
         model_params = model_params.unsqueeze(1).expand(-1, policy.n_agents, -1, -1)
         if isinstance(policy.head, CategoricalHead):

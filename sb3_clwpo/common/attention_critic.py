@@ -125,6 +125,7 @@ class TeamAttentionCritic(nn.Module):
 
 
 CRITIC_TYPES = ("attention", "joint")
+DEFAULT_CRITIC_TYPE = "attention"
 
 
 def make_critic(

@@ -10,6 +10,7 @@ their bases, so that its methods wrap SB3's:
 - a NaN or inf loss fails loudly, naming the loss and what to try.
 """
 
+import os
 from collections.abc import Callable
 from typing import Any, ClassVar, TypeVar
 
@@ -17,6 +18,7 @@ import numpy as np
 import torch as th
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.policies import BasePolicy
+from stable_baselines3.common.save_util import load_from_zip_file
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback
 from stable_baselines3.common.vec_env import VecEnv
 
@@ -90,6 +92,9 @@ class MultiAgentAlgorithmMixin:
     _learn_callback: BaseCallback | None
     # The policy_kwargs that load a save of an earlier release whose default sizes differ (shown by ``load``'s error).
     earlier_sizes_hint: ClassVar[str] = ""
+    # Policy settings whose default changed, with the value a save that predates the setting was trained with:
+    # ``load`` gives such a save that value, so it rebuilds the networks it holds.
+    earlier_policy_defaults: ClassVar[dict[str, Any]] = {}
     num_timesteps: int
     n_envs: int
     verbose: int
@@ -189,6 +194,8 @@ class MultiAgentAlgorithmMixin:
         """
         if env is not None:
             check_multi_agent_env(env)
+        if cls.earlier_policy_defaults and isinstance(path, str | os.PathLike) and not args and "custom_objects" not in kwargs:
+            kwargs["custom_objects"] = _earlier_policy_kwargs(path, cls.earlier_policy_defaults)
         try:
             return super().load(path, env, *args, **kwargs)  # type: ignore[misc]
         except FileNotFoundError:
@@ -234,3 +241,16 @@ class MultiAgentAlgorithmMixin:
             for info in infos[::n_agents]
         ]
         super()._update_info_buffer(team_infos, None if dones is None else dones[::n_agents])  # type: ignore[misc]
+
+
+def _earlier_policy_kwargs(path: Any, defaults: dict[str, Any]) -> dict[str, Any] | None:
+    """``custom_objects`` that give a save the ``defaults`` its ``policy_kwargs`` lack (None: nothing to add)."""
+    try:
+        data, _, _ = load_from_zip_file(path, load_data=True, device="cpu", print_system_info=False)
+    except (KeyError, ValueError, RuntimeError, OSError, EOFError):
+        return None  # load itself then reports the file
+    policy_kwargs = (data or {}).get("policy_kwargs")
+    if not isinstance(policy_kwargs, dict):
+        return None
+    missing = {key: value for key, value in defaults.items() if key not in policy_kwargs}
+    return {"policy_kwargs": {**policy_kwargs, **missing}} if missing else None

@@ -8,6 +8,7 @@ from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, Schedule
 from stable_baselines3.common.utils import polyak_update
 
+from sb3_clwpo.common.attention_critic import DEFAULT_CRITIC_TYPE
 from sb3_clwpo.common.masking import masked_mean
 from sb3_clwpo.common.off_policy import MultiAgentOffPolicyAlgorithm
 from sb3_clwpo.common.soft_actor_critic import (
@@ -62,6 +63,8 @@ class MASAC(MultiAgentOffPolicyAlgorithm):
     :param _init_setup_model: Build the networks at construction
     """
 
+    # Saves from before the attention critic were trained with the joint one.
+    earlier_policy_defaults: ClassVar[dict[str, Any]] = {"critic_type": "joint"}
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"CnnPolicy": CnnPolicy, "MlpPolicy": MlpPolicy}
     policy: MASACPolicy
 
@@ -108,7 +111,8 @@ class MASAC(MultiAgentOffPolicyAlgorithm):
             mixed_precision=mixed_precision,
             replay_buffer_class=replay_buffer_class,
             replay_buffer_kwargs=replay_buffer_kwargs,
-            policy_kwargs=policy_kwargs,
+            # Recorded in every save, so that load tells it from the joint critic of earlier saves.
+            policy_kwargs={"critic_type": DEFAULT_CRITIC_TYPE, **(policy_kwargs or {})},
             stats_window_size=stats_window_size,
             tensorboard_log=tensorboard_log,
             verbose=verbose,

@@ -12,7 +12,7 @@ import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
 
-from sb3_clwpo.common.attention_critic import make_critic
+from sb3_clwpo.common.attention_critic import DEFAULT_CRITIC_TYPE, make_critic
 from sb3_clwpo.common.distributions import ActionSample, CategoricalHead, make_action_head
 from sb3_clwpo.common.encoders import make_agent_encoder
 from sb3_clwpo.common.layers import AgentMLP
@@ -51,7 +51,7 @@ class MASACPolicy(MultiAgentPolicy):
         net_arch: list[int] | None = None,
         share_agent_params: bool = False,
         n_critics: int = 2,
-        critic_type: str = "attention",
+        critic_type: str = DEFAULT_CRITIC_TYPE,
         mixed_precision: bool = False,
         optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
         optimizer_kwargs: dict[str, Any] | None = None,
