@@ -26,7 +26,7 @@ from throughput import cpu_description, cpu_ticks, steal_report  # benchmarks/ i
 from update_phases import timed
 
 from sb3_clwpo import CLWPO, MASAC, make_vec_env
-from sb3_clwpo.experiments.config import parse_overrides
+from sb3_clwpo.experiments.runs.config import parse_overrides
 
 ALGOS = {"clwpo": CLWPO, "masac": MASAC}
 TASKS = {"pistonball_5": 5, "pistonball": 20}

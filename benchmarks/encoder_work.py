@@ -27,8 +27,8 @@ from gymnasium import spaces
 from torch.utils.flop_counter import FlopCounterMode
 
 from sb3_clwpo.common.encoders import AgentImageCNN
-from sb3_clwpo.experiments.config import resolve_hyperparams, split_hyperparams
-from sb3_clwpo.experiments.registry import get_spec
+from sb3_clwpo.experiments.runs.config import resolve_hyperparams, split_hyperparams
+from sb3_clwpo.experiments.runs.registry import get_spec
 
 TASKS = ("pistonball_5", "cooperative_pong")
 

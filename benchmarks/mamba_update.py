@@ -22,7 +22,7 @@ import torch as th
 from throughput import TASK, cpu_description, profile_update  # benchmarks/ is the script's folder, so it is on sys.path
 
 from sb3_clwpo import MAMBA, make_vec_env
-from sb3_clwpo.experiments.config import parse_overrides, read_hyperparams, split_hyperparams
+from sb3_clwpo.experiments.runs.config import parse_overrides, read_hyperparams, split_hyperparams
 
 
 class PhaseTimer:

@@ -31,9 +31,9 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.logger import configure
 
 from sb3_clwpo import CLWPO, MAMBA, MAPPO, MASAC, make_vec_env
-from sb3_clwpo.experiments.config import parse_overrides, read_hyperparams, resolve_hyperparams, split_hyperparams
-from sb3_clwpo.experiments.parameter_sharing import make_parameter_sharing_env
-from sb3_clwpo.experiments.sweep import load_sweep
+from sb3_clwpo.experiments.runs.config import parse_overrides, read_hyperparams, resolve_hyperparams, split_hyperparams
+from sb3_clwpo.experiments.runs.parameter_sharing import make_parameter_sharing_env
+from sb3_clwpo.experiments.runs.sweep import load_sweep
 
 TASK = "pistonball_5"
 

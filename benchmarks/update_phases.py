@@ -26,7 +26,7 @@ from throughput import cpu_description, cpu_ticks, steal_report  # benchmarks/ i
 
 import sb3_clwpo.clwpo.clwpo as clwpo_module
 from sb3_clwpo import CLWPO, make_vec_env
-from sb3_clwpo.experiments.config import resolve_hyperparams, split_hyperparams
+from sb3_clwpo.experiments.runs.config import resolve_hyperparams, split_hyperparams
 
 MODULE_FUNCTIONS = ("teammate_loss", "teammate_errors", "soft_critic_loss", "soft_actor_loss", "imagination_value_loss")
 MODEL_METHODS = ("world_model_loss", "_imagine")

@@ -26,6 +26,8 @@ assert "site-packages" in pathlib.Path(sb3_clwpo.__file__).as_posix(), sb3_clwpo
 files = importlib.resources.files("sb3_clwpo.experiments")
 for name in ("hyperparams/clwpo.yml", "protocols/cpu.yml"):
     assert files.joinpath(name).is_file(), f"{name} is missing from the wheel"
+for room in ("runs", "results", "figures", "probe"):
+    assert files.joinpath(room, "__init__.py").is_file(), f"the sub-package experiments.{room} is missing from the wheel"
 env = make_vec_env("pistonball_5", n_envs=1, seed=0, image_size=36, max_cycles=15)
 small = {"embed_dim": 16, "hidden_dim": 16, "local_dim": 8, "global_dim": 8, "mlp_dim": 32, "net_arch": [32]}
 model = CLWPO("CnnPolicy", env, learning_starts=50, batch_size=4, seq_len=4, buffer_size=500, policy_kwargs=small, seed=0)

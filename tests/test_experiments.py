@@ -15,12 +15,14 @@ import yaml
 
 from sb3_clwpo import CLWPO, make_vec_env
 from sb3_clwpo.common.callbacks import EPISODE_LOG_FIELDS
-from sb3_clwpo.experiments import checkpoint, runs
-from sb3_clwpo.experiments import train as train_module
-from sb3_clwpo.experiments.config import parse_overrides, resolve_hyperparams, split_hyperparams
-from sb3_clwpo.experiments.parameter_sharing import SharedPolicyEpisodeLogger
-from sb3_clwpo.experiments.sweep import Job, JobResult, LocalBackend, load_sweep, run_sweep
-from sb3_clwpo.experiments.train import train
+from sb3_clwpo.experiments.runs import checkpoint, folders
+from sb3_clwpo.experiments.runs import train as train_module
+from sb3_clwpo.experiments.runs.config import parse_overrides, resolve_hyperparams, split_hyperparams
+from sb3_clwpo.experiments.runs.jobs import Job, JobResult
+from sb3_clwpo.experiments.runs.local_backend import LocalBackend
+from sb3_clwpo.experiments.runs.parameter_sharing import SharedPolicyEpisodeLogger
+from sb3_clwpo.experiments.runs.sweep import load_sweep, run_sweep
+from sb3_clwpo.experiments.runs.train import train
 from tests.conftest import TINY_TRAIN
 
 TINY = TINY_TRAIN
@@ -217,11 +219,11 @@ def test_cut_off_run_resumes_from_its_checkpoint(
         patch.setattr(checkpoint.RunCheckpoint, "save", save_until_cut)
         with pytest.raises(Cut):
             train(algo, "pistonball_5", **run)
-    path = runs.run_dir(tmp_path, algo, "pistonball_5", 1)
+    path = folders.run_dir(tmp_path, algo, "pistonball_5", 1)
     # A cut between the checkpoint's two renames leaves only the previous one: it is used.
     (path / "checkpoint").rename(path / "checkpoint.previous")
     state = checkpoint.load_checkpoint(path)
-    assert state is not None and (state.episodes, state.resumes) == (2, 0) and not runs.is_finished(path)
+    assert state is not None and (state.episodes, state.resumes) == (2, 0) and not folders.is_finished(path)
     assert len(pd.read_csv(path / "episodes.csv")) == 3
     cut_rows = pd.read_csv(path / "episodes.csv").iloc[:2]
     assert state.timesteps == cut_rows["env_steps"].iloc[-1]
@@ -264,7 +266,7 @@ def test_cut_off_run_resumes_from_its_checkpoint(
         patch.setattr(checkpoint.RunCheckpoint, "save", recorded_save)
         train(algo, "pistonball_5", **run)
     assert saved_at == [3, 4]  # at every episode end after the resume but the last, where training stops
-    assert runs.is_finished(path) and not any((path / name).exists() for name in checkpoint.FOLDERS)
+    assert folders.is_finished(path) and not any((path / name).exists() for name in checkpoint.FOLDERS)
     done = yaml.safe_load((path / "done").read_text())
     assert (done["episodes"], done["resumes"]) == (5, 1)
     episodes = pd.read_csv(path / "episodes.csv")
@@ -327,7 +329,7 @@ def test_sweep_skips_finished_runs_and_restarts_cut_off_ones(tmp_path: Path) -> 
     results = run_sweep(jobs, logs, LocalBackend(env={"OMP_NUM_THREADS": "1"}))  # trains in a subprocess
     assert [(result.job.seed, result.returncode) for result in results] == [(1, 0)]
     assert (finished / "done").stat().st_mtime_ns == mtime and not (finished / "episodes.csv").exists()
-    assert runs.is_finished(cut_off) and len(pd.read_csv(cut_off / "episodes.csv")) == 2
+    assert folders.is_finished(cut_off) and len(pd.read_csv(cut_off / "episodes.csv")) == 2
 
     backend = RecordingBackend()
     assert run_sweep(jobs, logs, backend) == [] and backend.jobs == []

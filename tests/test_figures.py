@@ -12,9 +12,9 @@ from PIL import Image
 from torch import nn
 
 from sb3_clwpo.common.encoders import AgentImageCNN
-from sb3_clwpo.experiments import action_strip, attention, video
 from sb3_clwpo.experiments.__main__ import main, make_parser
-from sb3_clwpo.experiments.action_strip import (
+from sb3_clwpo.experiments.figures import action_strip, attention, video
+from sb3_clwpo.experiments.figures.action_strip import (
     action_labels,
     ball_x_velocity,
     largest_reward_steps,
@@ -23,11 +23,17 @@ from sb3_clwpo.experiments.action_strip import (
     pick_steps,
     pong_events,
 )
-from sb3_clwpo.experiments.attention import activation_attention, attention_maps, conv_layers, make_attention, newest_frame
-from sb3_clwpo.experiments.probe_state import PONG
-from sb3_clwpo.experiments.rendering import Moment, _StepTap, figure_env, load_figure_run, play
-from sb3_clwpo.experiments.train import train
-from sb3_clwpo.experiments.video import annotate, frame_text, make_video
+from sb3_clwpo.experiments.figures.attention import (
+    activation_attention,
+    attention_maps,
+    conv_layers,
+    make_attention,
+    newest_frame,
+)
+from sb3_clwpo.experiments.figures.rendering import Moment, _StepTap, figure_env, load_figure_run, play
+from sb3_clwpo.experiments.figures.video import annotate, frame_text, make_video
+from sb3_clwpo.experiments.probe.state import PONG
+from sb3_clwpo.experiments.runs.train import train
 from tests.conftest import TINY_TRAIN, tiny_env
 
 SEED = 7

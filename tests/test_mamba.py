@@ -9,9 +9,9 @@ import torch as th
 
 from sb3_clwpo import MAMBA, make_vec_env
 from sb3_clwpo.common.evaluation import evaluate_team_policy
-from sb3_clwpo.experiments.config import read_hyperparams, split_hyperparams
-from sb3_clwpo.experiments.registry import get_spec
-from sb3_clwpo.experiments.train import check_algo_kwargs
+from sb3_clwpo.experiments.runs.config import read_hyperparams, split_hyperparams
+from sb3_clwpo.experiments.runs.registry import get_spec
+from sb3_clwpo.experiments.runs.train import check_algo_kwargs
 from sb3_clwpo.mamba.imagination import ImaginedTrajectories, imagine, ppo_actor_loss, value_loss
 from sb3_clwpo.mamba.latent import balanced_categorical_kl, categorical_kl, straight_through_sample
 from sb3_clwpo.mamba.world_model import RSSMState

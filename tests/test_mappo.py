@@ -15,9 +15,9 @@ from stable_baselines3.common.vec_env import DummyVecEnv
 
 from sb3_clwpo import MAPPO, TeamEvalCallback, evaluate_team_policy, make_vec_env
 from sb3_clwpo.common.callbacks import StopTrainingOnTeamEpisodes, TeamEpisodeLogger
-from sb3_clwpo.experiments.config import read_hyperparams, split_hyperparams
-from sb3_clwpo.experiments.registry import get_spec
-from sb3_clwpo.experiments.train import check_algo_kwargs
+from sb3_clwpo.experiments.runs.config import read_hyperparams, split_hyperparams
+from sb3_clwpo.experiments.runs.registry import get_spec
+from sb3_clwpo.experiments.runs.train import check_algo_kwargs
 from sb3_clwpo.mappo import MultiAgentRolloutBuffer, ValueNorm
 from sb3_clwpo.mappo.losses import clipped_surrogate_loss, clipped_value_loss, minibatch_losses
 from tests.conftest import TINY_MAPPO, VectorTeamEnv, tiny_env

@@ -11,9 +11,9 @@ import pytest
 import yaml
 
 from sb3_clwpo import CLWPO
-from sb3_clwpo.experiments import probe_state
 from sb3_clwpo.experiments.__main__ import main
-from sb3_clwpo.experiments.probe import (
+from sb3_clwpo.experiments.probe import state as probe_state
+from sb3_clwpo.experiments.probe.probe import (
     Episode,
     agent_correlations,
     clwpo_inputs,
@@ -29,9 +29,9 @@ from sb3_clwpo.experiments.probe import (
     report_path,
     soft_returns,
 )
-from sb3_clwpo.experiments.probe_state import ridge_r2, screen_width, state_reader
-from sb3_clwpo.experiments.return_ceiling import rebuild, return_ceiling
-from sb3_clwpo.experiments.train import train
+from sb3_clwpo.experiments.probe.return_ceiling import rebuild, return_ceiling
+from sb3_clwpo.experiments.probe.state import ridge_r2, screen_width, state_reader
+from sb3_clwpo.experiments.runs.train import train
 from tests.conftest import TINY_CLWPO, TINY_MASAC, TINY_TRAIN, tiny_env
 
 # Evaluations would only slow the probe's runs down.

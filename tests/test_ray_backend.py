@@ -14,10 +14,12 @@ import psutil
 import pytest
 import yaml
 
-from sb3_clwpo.experiments import runs
 from sb3_clwpo.experiments.__main__ import main
-from sb3_clwpo.experiments.ray_backend import BACKEND_FAILURE, RayBackend, job_cpus
-from sb3_clwpo.experiments.sweep import Job, JobResult, LocalBackend, load_sweep, make_backend, run_sweep
+from sb3_clwpo.experiments.runs import folders
+from sb3_clwpo.experiments.runs.jobs import Job, JobResult
+from sb3_clwpo.experiments.runs.local_backend import LocalBackend
+from sb3_clwpo.experiments.runs.ray_backend import BACKEND_FAILURE, RayBackend, job_cpus
+from sb3_clwpo.experiments.runs.sweep import load_sweep, make_backend, run_sweep
 from tests.conftest import TINY_TRAIN
 
 ray = pytest.importorskip("ray")
@@ -131,19 +133,19 @@ def test_ray_sweep_writes_the_local_run_folders_and_skips_finished_runs(ray_clus
     backend = RecordingRayBackend()
     results = run_sweep(jobs, remote, backend)
     assert [(result.job, result.returncode) for result in results] == [(job, 0) for job in jobs]
-    assert all(runs.is_finished(job.path(remote)) for job in jobs)
+    assert all(folders.is_finished(job.path(remote)) for job in jobs)
 
     # The same folders and files; the same run (seeded), recorded with the same command up to the log folder.
     assert tree(remote) == tree(local)
     for job in jobs:
-        for name in (runs.CONFIG, runs.COMMAND):
+        for name in (folders.CONFIG, folders.COMMAND):
             assert (job.path(remote) / name).read_text() == (job.path(local) / name).read_text().replace(
                 str(local), str(remote)
             )
         columns = ["episode", "steps", "team_return", "env_steps"]
-        here, there = (pd.read_csv(job.path(folder) / runs.EPISODES)[columns] for folder in (local, remote))
+        here, there = (pd.read_csv(job.path(folder) / folders.EPISODES)[columns] for folder in (local, remote))
         pd.testing.assert_frame_equal(here, there)
-        assert yaml.safe_load((job.path(remote) / runs.DONE).read_text())["episodes"] == EPISODES
+        assert yaml.safe_load((job.path(remote) / folders.DONE).read_text())["episodes"] == EPISODES
 
     # Again: every run is finished, so no job reaches Ray and no file changes.
     mtimes = {path: path.stat().st_mtime_ns for path in remote.rglob("*")}
@@ -170,11 +172,11 @@ def test_ray_sweep_resubmits_jobs_whose_worker_died_and_reports_failures(ray_clu
     while not is_dead(first) and time.time() < deadline:
         time.sleep(0.1)
     assert is_dead(first)
-    assert runs.is_finished(flaky.path(logs))
-    assert list(pd.read_csv(flaky.path(logs) / runs.EPISODES)["episode"]) == list(range(1, EPISODES + 1))
+    assert folders.is_finished(flaky.path(logs))
+    assert list(pd.read_csv(flaky.path(logs) / folders.EPISODES)["episode"]) == list(range(1, EPISODES + 1))
     # A train that fails is not run again, and its folder is not done.
     assert len(failing.attempts()) == 1
-    assert {path.name for path in failing.path(logs).iterdir()} == {runs.CONFIG, runs.COMMAND}
+    assert {path.name for path in failing.path(logs).iterdir()} == {folders.CONFIG, folders.COMMAND}
 
     # With a single attempt a dead worker or a killed train is a failure, and the half-written folder is a cut-off run.
     lost = ScriptedJob("ppo", "pistonball_5", 2, EPISODES, tiny, str(tmp_path / "lost"), kill_first="worker")
@@ -183,7 +185,7 @@ def test_ray_sweep_resubmits_jobs_whose_worker_died_and_reports_failures(ray_clu
     assert [result.returncode for result in results] == [BACKEND_FAILURE, -signal.SIGTERM]
     for job in (lost, killed):
         assert len(job.attempts()) == 1
-        assert job.path(logs).is_dir() and not runs.is_finished(job.path(logs))
+        assert job.path(logs).is_dir() and not folders.is_finished(job.path(logs))
 
 
 def test_ray_backend_checks_its_settings(ray_cluster: None, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:

@@ -9,19 +9,19 @@ import pandas as pd
 import pytest
 
 from sb3_clwpo.common.callbacks import EPISODE_LOG_FIELDS
-from sb3_clwpo.experiments import iqm as iqm_module
-from sb3_clwpo.experiments import runs
 from sb3_clwpo.experiments.__main__ import main, parse_marks
-from sb3_clwpo.experiments.iqm import bootstrap_iqm, iqm_interval
-from sb3_clwpo.experiments.plot import ablation_panels, aggregate, load_curves, make_plots, seed_label, trailing_mean
-from sb3_clwpo.experiments.table import make_tables, time_to_target
+from sb3_clwpo.experiments.results import iqm as iqm_module
+from sb3_clwpo.experiments.results.iqm import bootstrap_iqm, iqm_interval
+from sb3_clwpo.experiments.results.plot import ablation_panels, aggregate, load_curves, make_plots, seed_label, trailing_mean
+from sb3_clwpo.experiments.results.table import make_tables, time_to_target
+from sb3_clwpo.experiments.runs import folders
 
 # --- table ----------------------------------------------------------------------------------------------
 
 
 def write_run(root: Path, algo: str, task: str, seed: int, steps: list[int]) -> None:
     """A synthetic run: wall-clock 2 s per episode, 5 agents, returns -steps / 10."""
-    path = runs.run_dir(root, algo, task, seed)
+    path = folders.run_dir(root, algo, task, seed)
     path.mkdir(parents=True)
     with open(path / "episodes.csv", "w", newline="") as file:
         writer = csv.writer(file)
@@ -93,21 +93,21 @@ def test_table_numbers_match_a_hand_computation(synthetic_logs: Path, tmp_path: 
 def test_time_to_target_leaves_out_runs_in_progress_below_it(synthetic_logs: Path, tmp_path: Path) -> None:
     # Seed 2 is still running and not at the target yet: it may still reach it, so it is not counted as missing it.
     write_run(synthetic_logs, "clwpo", "pistonball_5", 2, [50] * 40)
-    (runs.run_dir(synthetic_logs, "clwpo", "pistonball_5", 2) / "done").unlink()
+    (folders.run_dir(synthetic_logs, "clwpo", "pistonball_5", 2) / "done").unlink()
     text = make_tables([synthetic_logs], tmp_path / "out", marks=[60], reps=50)
     assert "| Pistonball 5agents (↓) | CLWPO | <= 31 | 2/2 | 66.5 ± 16.5 |" in text
     # A finished run that never reached it counts as missing it (MASAC seed 0, 50 steps throughout) ...
     assert "| Pistonball 5agents (↓) | MASAC | <= 31 | 0/2 | - | - |" in text
     # ... and a run in progress that has reached it counts as reaching it.
     write_run(synthetic_logs, "masac", "pistonball_5", 2, [20] * 60)
-    (runs.run_dir(synthetic_logs, "masac", "pistonball_5", 2) / "done").unlink()
+    (folders.run_dir(synthetic_logs, "masac", "pistonball_5", 2) / "done").unlink()
     text = make_tables([synthetic_logs], tmp_path / "out2", marks=[60], reps=50)
     assert "| Pistonball 5agents (↓) | MASAC | <= 31 | 1/3 | 50.0 ± 0.0 |" in text
 
 
 def test_time_to_target_custom_threshold_and_iqm_of_one_value() -> None:
     steps = np.array([60.0] * 10 + [10.0] * 10)
-    episodes = runs.Episodes(np.arange(1, 21), steps, -steps, np.cumsum(steps), np.arange(1, 21) * 1.5)
+    episodes = folders.Episodes(np.arange(1, 21), steps, -steps, np.cumsum(steps), np.arange(1, 21) * 1.5)
     hit = time_to_target(episodes, target=35.0, higher_is_better=False, window=10)
     assert hit is not None and (hit.episode, hit.wall_seconds) == (15, 22.5)  # (5 * 60 + 5 * 10) / 10 = 35
     assert time_to_target(episodes, target=5.0, higher_is_better=False, window=10) is None

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from sb3_clwpo.experiments.return_ceiling import ceiling_stats
+from sb3_clwpo.experiments.probe.return_ceiling import ceiling_stats
 
 
 def test_ceiling_stats_by_hand() -> None:
@@ -55,7 +55,7 @@ def test_ceiling_stats_needs_two_states_of_two_samples() -> None:
 def test_command_line_defaults_are_the_module_defaults() -> None:
     # __main__ keeps its own copy so that --help does not import torch.
     from sb3_clwpo.experiments import __main__ as cli
-    from sb3_clwpo.experiments import return_ceiling
+    from sb3_clwpo.experiments.probe import return_ceiling
 
     assert (cli.DEFAULT_BRANCH_STATES, cli.DEFAULT_CONTINUATIONS) == (
         return_ceiling.DEFAULT_STATES,

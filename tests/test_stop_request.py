@@ -14,10 +14,11 @@ import pandas as pd
 import pytest
 import yaml
 
-from sb3_clwpo.experiments import checkpoint, runs
-from sb3_clwpo.experiments.stop_request import RunStopped, checkpoint_on_stop_signals
-from sb3_clwpo.experiments.sweep import LocalBackend, load_sweep, run_sweep
-from sb3_clwpo.experiments.train import train
+from sb3_clwpo.experiments.runs import checkpoint, folders
+from sb3_clwpo.experiments.runs.local_backend import LocalBackend
+from sb3_clwpo.experiments.runs.stop_request import RunStopped, checkpoint_on_stop_signals
+from sb3_clwpo.experiments.runs.sweep import load_sweep, run_sweep
+from sb3_clwpo.experiments.runs.train import train
 from tests.conftest import TINY_TRAIN
 from tests.test_experiments import as_overrides
 
@@ -73,10 +74,10 @@ def test_stopped_run_checkpoints_at_the_next_env_step_and_resumes(
         with pytest.raises(RunStopped, match="stopped by SIGTERM after episode 2") as stopped:
             train(algo, "pistonball_5", **run)  # timed checkpoints every 15 minutes: none in this run
     assert signal.getsignal(signal.SIGTERM) == handler
-    path = runs.run_dir(tmp_path, algo, "pistonball_5", 1)
+    path = folders.run_dir(tmp_path, algo, "pistonball_5", 1)
     assert (stopped.value.run_dir, stopped.value.episodes) == (path, 2)
     # The step the signal came at is checkpointed, and training stops there.
-    assert saved_at == [2] and len(steps) == 1 and not runs.is_finished(path)
+    assert saved_at == [2] and len(steps) == 1 and not folders.is_finished(path)
     state = checkpoint.load_checkpoint(path)
     episodes = pd.read_csv(path / "episodes.csv")
     assert state is not None and state.episodes == 2 and len(episodes) == 2
@@ -92,11 +93,11 @@ def test_command_line_run_ends_by_the_signal_with_its_checkpoint(tmp_path: Path)
     overrides = as_overrides(TINY_TRAIN["masac"])
     command = [sys.executable, "-m", "sb3_clwpo.experiments", "train", "--algo", "masac", "--task", "pistonball_5"]
     command += ["--episodes", "1000", "--log-folder", str(tmp_path), "--no-progress-bar", "--hyperparams", *overrides]
-    path = runs.run_dir(tmp_path, "masac", "pistonball_5", 0)
+    path = folders.run_dir(tmp_path, "masac", "pistonball_5", 0)
     process = subprocess.Popen(command, stderr=subprocess.PIPE, text=True, env={**os.environ, "OMP_NUM_THREADS": "1"})
     try:
         deadline = time.time() + 120
-        log = path / runs.EPISODES
+        log = path / folders.EPISODES
         while not log.exists() or len(log.read_text().splitlines()) < 2:  # the header and one episode
             assert process.poll() is None and time.time() < deadline, "train ended or logged no episode in 2 minutes"
             time.sleep(0.2)
@@ -109,8 +110,8 @@ def test_command_line_run_ends_by_the_signal_with_its_checkpoint(tmp_path: Path)
     assert "SIGTERM: the run writes its checkpoint at the next env step" in stderr
     assert "run the same command again to resume it" in stderr
     state = checkpoint.load_checkpoint(path)
-    assert state is not None and state.episodes == len(pd.read_csv(path / runs.EPISODES)) >= 1
-    assert not runs.is_finished(path)
+    assert state is not None and state.episodes == len(pd.read_csv(path / folders.EPISODES)) >= 1
+    assert not folders.is_finished(path)
 
 
 def test_interrupted_sweep_leaves_its_running_job_checkpointed(tmp_path: Path) -> None:
@@ -119,7 +120,7 @@ def test_interrupted_sweep_leaves_its_running_job_checkpointed(tmp_path: Path) -
     sweep_file.write_text(yaml.safe_dump(sweep))
     logs = tmp_path / "logs"
     [job] = load_sweep(sweep_file)
-    log = job.path(logs) / runs.EPISODES
+    log = job.path(logs) / folders.EPISODES
 
     def ctrl_c_after_an_episode() -> None:
         deadline = time.time() + 120
@@ -136,4 +137,4 @@ def test_interrupted_sweep_leaves_its_running_job_checkpointed(tmp_path: Path) -
         interrupter.join()
     state = checkpoint.load_checkpoint(job.path(logs))
     assert state is not None and state.episodes == len(pd.read_csv(log)) >= 1
-    assert not runs.is_finished(job.path(logs))
+    assert not folders.is_finished(job.path(logs))

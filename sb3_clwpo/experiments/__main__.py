@@ -20,8 +20,8 @@ import sys
 from collections.abc import Sequence
 from typing import Any
 
-from sb3_clwpo.experiments.paper import TARGET_WINDOW
-from sb3_clwpo.experiments.registry import ALGOS
+from sb3_clwpo.experiments.results.paper import TARGET_WINDOW
+from sb3_clwpo.experiments.runs.registry import ALGOS
 
 # probe's default seed (probe.DEFAULT_SEED), without importing probe (torch) for --help.
 DEFAULT_FIGURE_SEED = 123
@@ -64,8 +64,8 @@ def positive_int(text: str) -> int:
 
 
 def _train(args: argparse.Namespace) -> int:
-    from sb3_clwpo.experiments.stop_request import RunStopped, exit_by_signal
-    from sb3_clwpo.experiments.train import train
+    from sb3_clwpo.experiments.runs.stop_request import RunStopped, exit_by_signal
+    from sb3_clwpo.experiments.runs.train import train
 
     try:
         train(
@@ -87,7 +87,7 @@ def _train(args: argparse.Namespace) -> int:
 
 
 def _sweep(args: argparse.Namespace) -> int:
-    from sb3_clwpo.experiments.sweep import load_sweep, make_backend, run_sweep
+    from sb3_clwpo.experiments.runs.sweep import load_sweep, make_backend, run_sweep
 
     try:
         backend = make_backend(args.backend, args.jobs, args.address, args.cpus_per_job)
@@ -98,7 +98,7 @@ def _sweep(args: argparse.Namespace) -> int:
 
 
 def _table(args: argparse.Namespace) -> int:
-    from sb3_clwpo.experiments.table import make_tables
+    from sb3_clwpo.experiments.results.table import make_tables
 
     targets = dict(args.target or [])
     out = args.out or args.log_folder[0]
@@ -108,7 +108,7 @@ def _table(args: argparse.Namespace) -> int:
 
 
 def _plot(args: argparse.Namespace) -> int:
-    from sb3_clwpo.experiments.plot import make_plots
+    from sb3_clwpo.experiments.results.plot import make_plots
 
     for path in make_plots(args.log_folder, args.out or args.log_folder[0], args.smooth, args.algos, args.tasks):
         print(f"wrote {path}")
@@ -116,7 +116,7 @@ def _plot(args: argparse.Namespace) -> int:
 
 
 def _probe(args: argparse.Namespace) -> int:
-    from sb3_clwpo.experiments.probe import run_probe
+    from sb3_clwpo.experiments.probe.probe import run_probe
 
     print(
         run_probe(
@@ -135,21 +135,21 @@ def _probe(args: argparse.Namespace) -> int:
 
 
 def _attention(args: argparse.Namespace) -> int:
-    from sb3_clwpo.experiments.attention import make_attention
+    from sb3_clwpo.experiments.figures.attention import make_attention
 
     print(make_attention(args.run_folder, args.out, args.step, args.seed, args.device))
     return 0
 
 
 def _actions(args: argparse.Namespace) -> int:
-    from sb3_clwpo.experiments.action_strip import make_action_strip
+    from sb3_clwpo.experiments.figures.action_strip import make_action_strip
 
     print(make_action_strip(args.run_folder, args.out, args.frames, args.seed, args.device))
     return 0
 
 
 def _video(args: argparse.Namespace) -> int:
-    from sb3_clwpo.experiments.video import make_video
+    from sb3_clwpo.experiments.figures.video import make_video
 
     print(make_video(args.run_folder, args.out, args.format, args.max_steps, args.fps, args.seed, args.device))
     return 0
@@ -313,7 +313,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.command == "train":
         from sb3_clwpo.common.tasks import TASKS
-        from sb3_clwpo.experiments.train import ConfigurationError
+        from sb3_clwpo.experiments.runs.train import ConfigurationError
 
         # A misspelled task or a bad setting is a usage error; errors inside a training keep their traceback.
         if args.task not in TASKS:

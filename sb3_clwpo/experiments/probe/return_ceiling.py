@@ -33,7 +33,7 @@ import numpy as np
 from stable_baselines3.common.base_class import BaseAlgorithm
 
 from sb3_clwpo.common.vec_env import MultiAgentVecEnv
-from sb3_clwpo.experiments.probe_play import Episode, PolicyState, discounted_returns, play, probe_env
+from sb3_clwpo.experiments.probe.play import Episode, PolicyState, discounted_returns, play, probe_env
 
 TAIL = 1e-3  # continuations stop once gamma^k is below this: the rest of the return weighs less
 DEFAULT_STATES, DEFAULT_CONTINUATIONS = 32, 2
@@ -93,7 +93,7 @@ def _part(state: PolicyState, index: int, n: int) -> PolicyState:
 
 def rebuild(env: MultiAgentVecEnv, seed: int, episode: Episode, t: int) -> None:
     """Put ``env`` at step ``t`` of ``episode`` (played from a reset with ``seed``) by replaying its actions."""
-    assert episode.env_actions is not None, "the episode was not recorded by probe_play.play"
+    assert episode.env_actions is not None, "the episode was not recorded by probe.play.play"
     obs = env.reset(seed=seed)
     for action in episode.env_actions[:t]:
         obs, _, _, _ = env.step(action)

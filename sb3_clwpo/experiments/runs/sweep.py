@@ -17,134 +17,31 @@ Resumable: a run whose folder has its ``done`` marker is skipped; any other run 
 and ``train`` resumes a run that was cut off from its last checkpoint (written every 15 minutes of training),
 or starts it again when it has none.
 
-Backends implement ``Backend.run(jobs, log_folder)``. ``LocalBackend`` runs ``train`` subprocesses on
-this machine, one at a time by default (the 2-core machines cannot run two trainings without slowing
-both); ``ray_backend.RayBackend`` runs the same commands (``Job.command``) as Ray tasks on a cluster.
-``make_backend`` builds either from the ``sweep`` command line's settings.
+Backends implement ``jobs.Backend.run(jobs, log_folder)``: ``local_backend.LocalBackend`` runs ``train``
+subprocesses on this machine, one at a time by default; ``ray_backend.RayBackend`` runs the same commands
+(``Job.command``) as Ray tasks on a cluster. ``make_backend`` builds either from the ``sweep`` command
+line's settings.
 """
 
-import os
 import shlex
-import subprocess
-import time
-from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any
 
 import yaml
 
 from sb3_clwpo.common.tasks import TASKS
-from sb3_clwpo.experiments import runs
-from sb3_clwpo.experiments.checkpoint import checkpoint_folder
-from sb3_clwpo.experiments.config import deep_merge
-from sb3_clwpo.experiments.registry import ALGOS
+from sb3_clwpo.experiments.runs import folders
+from sb3_clwpo.experiments.runs.checkpoint import checkpoint_folder
+from sb3_clwpo.experiments.runs.config import deep_merge
+from sb3_clwpo.experiments.runs.jobs import Backend, Job, JobResult
+from sb3_clwpo.experiments.runs.local_backend import LocalBackend
+from sb3_clwpo.experiments.runs.registry import ALGOS
 
-PROTOCOLS_DIR = Path(__file__).parent / "protocols"
+# The YAMLs are package data of ``sb3_clwpo.experiments``, one folder above this sub-package.
+PROTOCOLS_DIR = Path(__file__).parents[1] / "protocols"
 _SETTINGS = {"episodes", "seeds", "hyperparams"}
 _GROUP_KEYS = _SETTINGS | {"algos", "tasks"}
-
-
-@dataclass(frozen=True)
-class Job:
-    """One run of a sweep."""
-
-    algo: str
-    task: str
-    seed: int
-    episodes: int
-    hyperparams: Mapping[str, Any] = field(default_factory=dict)
-
-    def path(self, log_folder: str | Path) -> Path:
-        return runs.run_dir(log_folder, self.algo, self.task, self.seed)
-
-    def command(self, log_folder: str | Path) -> list[str]:
-        """The ``train`` command of this run (progress bar off: the backend's output is a log)."""
-        command = runs.train_command(self.algo, self.task, self.seed, self.episodes, log_folder, self.hyperparams)
-        return [*command, "--no-progress-bar"]
-
-
-@dataclass(frozen=True)
-class JobResult:
-    """How a job ended: its exit status (0: finished) and seconds it took."""
-
-    job: Job
-    returncode: int
-    seconds: float
-
-
-class Backend(Protocol):
-    """Runs jobs to their end and reports each one's exit status."""
-
-    def run(self, jobs: Sequence[Job], log_folder: Path) -> list[JobResult]: ...
-
-
-class LocalBackend:
-    """
-    Run jobs as ``train`` subprocesses on this machine, ``max_parallel`` at a time, in order.
-
-    A ``KeyboardInterrupt`` (Ctrl-C) stops the running jobs and is raised again: each is sent SIGTERM, writes its
-    checkpoint at its next env step and stops there (its folder stays without ``done``, so the next sweep resumes
-    it); a second Ctrl-C while they do stops them at once. The jobs run in sessions of their own, so that a
-    terminal's Ctrl-C reaches them only through the sweep, once.
-
-    :param max_parallel: Jobs running at once
-    :param env: Environment variables set for the jobs, over this process's (e.g. ``OMP_NUM_THREADS``)
-    :param poll_seconds: How often running jobs are checked when several run at once
-    """
-
-    def __init__(self, max_parallel: int = 1, env: Mapping[str, str] | None = None, poll_seconds: float = 1.0) -> None:
-        if max_parallel < 1:
-            raise ValueError(f"max_parallel must be >= 1, got {max_parallel}.")
-        self.max_parallel = max_parallel
-        self.env = {**os.environ, **(env or {})}
-        self.poll_seconds = poll_seconds
-
-    def run(self, jobs: Sequence[Job], log_folder: Path) -> list[JobResult]:
-        pending = list(jobs)
-        running: list[tuple[Job, subprocess.Popen, float]] = []
-        results: list[JobResult] = []
-        try:
-            while pending or running:
-                while pending and len(running) < self.max_parallel:
-                    job = pending.pop(0)
-                    print(
-                        f"[sweep] {len(results) + len(running) + 1}/{len(jobs)}: {shlex.join(job.command(log_folder))}",
-                        flush=True,
-                    )
-                    process = subprocess.Popen(job.command(log_folder), env=self.env, start_new_session=True)
-                    running.append((job, process, time.time()))
-                for entry in list(running):
-                    job, process, start = entry
-                    # One job at a time: wait for it; several: poll them all.
-                    returncode = process.wait() if self.max_parallel == 1 else process.poll()
-                    if returncode is not None:
-                        running.remove(entry)
-                        results.append(JobResult(job, returncode, time.time() - start))
-                if running:
-                    time.sleep(self.poll_seconds)
-        except KeyboardInterrupt:
-            print("[sweep] interrupted: the running jobs checkpoint and stop (Ctrl-C again: at once).")
-            _stop(running)
-            raise
-        return results
-
-
-def _stop(running: Sequence[tuple[Job, subprocess.Popen, float]]) -> None:
-    """Ask each running ``train`` to stop (SIGTERM) and wait; at a second Ctrl-C, ask again, which stops them at once."""
-    for _, process, _ in running:
-        process.terminate()
-    try:
-        for _, process, _ in running:
-            process.wait()
-    except KeyboardInterrupt:
-        for _, process, _ in running:
-            if process.poll() is None:
-                process.terminate()
-        for _, process, _ in running:
-            process.wait()
-
-
 BACKENDS = ("local", "ray")
 
 
@@ -170,7 +67,7 @@ def make_backend(
                 "--jobs is a setting of the local backend: with --backend ray the cluster's CPUs and --cpus-per-job "
                 "decide how many runs go at once; leave --jobs out."
             )
-        from sb3_clwpo.experiments.ray_backend import RayBackend
+        from sb3_clwpo.experiments.runs.ray_backend import RayBackend
 
         return RayBackend(address=address, cpus_per_job=cpus_per_job)
     raise ValueError(f"Unknown backend {name!r}; choose one of {', '.join(BACKENDS)}.")
@@ -246,7 +143,7 @@ def run_sweep(
     :param dry_run: Only print what would run
     """
     log_folder = Path(log_folder)
-    todo = [job for job in jobs if not runs.is_finished(job.path(log_folder))]
+    todo = [job for job in jobs if not folders.is_finished(job.path(log_folder))]
     # A cut-off run resumes from its checkpoint (``train`` checks that it is of the same configuration); one cut off
     # before its first checkpoint starts again.
     cut_off = [job for job in todo if job.path(log_folder).exists()]

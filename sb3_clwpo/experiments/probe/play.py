@@ -15,8 +15,8 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 
 from sb3_clwpo.common.env_util import make_vec_env
 from sb3_clwpo.common.vec_env import MultiAgentVecEnv
-from sb3_clwpo.experiments.config import split_hyperparams
-from sb3_clwpo.experiments.probe_state import StateReader
+from sb3_clwpo.experiments.probe.state import StateReader
+from sb3_clwpo.experiments.runs.config import split_hyperparams
 
 # What ``predict`` carries between steps: CLWPO's ``(h, s, a)`` arrays, one row per flat env, or None (MASAC).
 PolicyState = tuple[np.ndarray, ...] | None

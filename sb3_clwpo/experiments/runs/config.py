@@ -21,9 +21,10 @@ from typing import Any
 
 import yaml
 
-from sb3_clwpo.experiments.registry import get_spec
+from sb3_clwpo.experiments.runs.registry import get_spec
 
-HYPERPARAMS_DIR = Path(__file__).parent / "hyperparams"
+# The YAMLs are package data of ``sb3_clwpo.experiments``, one folder above this sub-package.
+HYPERPARAMS_DIR = Path(__file__).parents[1] / "hyperparams"
 ENV_SECTION, EVAL_SECTION = "env", "eval"
 # Arguments of the env builders (and ``max_cycles``, which every task takes) and of the evaluation: they
 # route to their section even when the hyperparameter file does not list them (``n_envs:1`` must not

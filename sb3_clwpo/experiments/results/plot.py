@@ -22,9 +22,9 @@ from typing import NamedTuple
 import numpy as np
 from matplotlib.figure import Figure
 
-from sb3_clwpo.experiments.paper import task_label, task_sort_key
-from sb3_clwpo.experiments.registry import ABLATION_GROUPS, ALGOS, algo_sort_key, label
-from sb3_clwpo.experiments.runs import find_runs
+from sb3_clwpo.experiments.results.paper import task_label, task_sort_key
+from sb3_clwpo.experiments.runs.folders import find_runs
+from sb3_clwpo.experiments.runs.registry import ABLATION_GROUPS, ALGOS, algo_sort_key, label
 
 DEFAULT_SMOOTH = 50
 

@@ -18,7 +18,7 @@ run's env settings (``config.yml``), runs the model's networks over each whole e
    correlation mostly measures the offset between agents, not how well any critic tracks its returns;
 2. between-state spread of the actor's input and of the critics' input: the std over states of each
    dimension, averaged over dimensions (and agents), with the mean ``|value|`` per dimension for scale;
-3. ridge R^2 of the task's decision variables (``probe_state``) from the encoder output, the actor's input
+3. ridge R^2 of the task's decision variables (``state``) from the encoder output, the actor's input
    and the critics' input of each agent: standardised inputs, ridge strength picked on the last fifth of the
    first 70% of episodes, R^2 on the last 30% (1: a linear read-out recovers it; 0: no better than the mean).
    Tasks without a state reader (``pursuit``) skip it with a note.
@@ -50,18 +50,18 @@ from gymnasium import spaces
 from stable_baselines3.common.base_class import BaseAlgorithm
 
 from sb3_clwpo.common.soft_actor_critic import action_gaps
-from sb3_clwpo.experiments import runs
-from sb3_clwpo.experiments.probe_play import Episode, discounted_returns, play, probe_env
-from sb3_clwpo.experiments.probe_report import SOURCES, TEST_FRACTION, format_report, jsonable, report_path
-from sb3_clwpo.experiments.probe_state import StateReader, ridge_r2, state_reader
-from sb3_clwpo.experiments.registry import ALGOS
-from sb3_clwpo.experiments.return_ceiling import (
+from sb3_clwpo.experiments.probe.play import Episode, discounted_returns, play, probe_env
+from sb3_clwpo.experiments.probe.report import SOURCES, TEST_FRACTION, format_report, jsonable, report_path
+from sb3_clwpo.experiments.probe.return_ceiling import (
     DEFAULT_CONTINUATIONS,
     DEFAULT_STATES,
     Branches,
     ceiling_stats,
     return_ceiling,
 )
+from sb3_clwpo.experiments.probe.state import StateReader, ridge_r2, state_reader
+from sb3_clwpo.experiments.runs import folders
+from sb3_clwpo.experiments.runs.registry import ALGOS
 
 SUPPORTED_CLASSES = ("sb3_clwpo:CLWPO", "sb3_clwpo:MASAC")
 INTERVAL, INTERVAL_DRAWS = 0.9, 2_000  # section 1's per-agent intervals: 90%, from 2000 episode resamples
@@ -91,8 +91,8 @@ def supported_algos() -> list[str]:
 
 def _train_hint(path: Path) -> str:
     """The ``experiments train`` command that writes ``path`` (its ``command.txt`` when there is one)."""
-    if (path / runs.COMMAND).is_file():
-        return (path / runs.COMMAND).read_text().strip()
+    if (path / folders.COMMAND).is_file():
+        return (path / folders.COMMAND).read_text().strip()
     command = "python -m sb3_clwpo.experiments train"
     if path.name.startswith("seed_") and path.name[5:].isdigit() and len(path.parts) >= 3:
         algo, task, log_folder = path.parent.parent.name, path.parent.name, path.parent.parent.parent
@@ -115,10 +115,10 @@ def load_finished_run(
     :raises ValueError: The run's algorithm is not one of ``classes``, or its config names no task
     """
     path = Path(run_folder)
-    missing = [name for name in (runs.CONFIG, runs.MODEL) if not (path / name).is_file()]
+    missing = [name for name in (folders.CONFIG, folders.MODEL) if not (path / name).is_file()]
     if missing:
         lacks, hint = f"RUN_FOLDER {path} has no {' or '.join(missing)}", _train_hint(path)
-        if (path / runs.DONE).is_file():
+        if (path / folders.DONE).is_file():
             # The repository's result folders are finished runs without their models (too large to commit); train
             # would skip a finished run.
             raise FileNotFoundError(
@@ -128,7 +128,7 @@ def load_finished_run(
         raise FileNotFoundError(
             f"{lacks}: it is not a finished run. Train it first with `{hint}`, then run `{command}` on that run folder."
         )
-    config = yaml.safe_load((path / runs.CONFIG).read_text()) or {}
+    config = yaml.safe_load((path / folders.CONFIG).read_text()) or {}
     algo = config.get("algo")
     spec = ALGOS.get(str(algo))
     if spec is None or spec.algo_class not in classes:
@@ -138,8 +138,8 @@ def load_finished_run(
             f"(algos {', '.join(algos_of(classes))}). Pass the run folder of one of those instead."
         )
     if "task" not in config:
-        raise ValueError(f"{path / runs.CONFIG} names no task; pass a run folder written by `experiments train`.")
-    model = spec.load_class().load(str(path / runs.MODEL), device=device)
+        raise ValueError(f"{path / folders.CONFIG} names no task; pass a run folder written by `experiments train`.")
+    model = spec.load_class().load(str(path / folders.MODEL), device=device)
     model.policy.set_training_mode(False)
     return config, model
 
@@ -344,7 +344,7 @@ def probe(
     critic = np.concatenate([x.critic_input for x in inputs])
     report: dict[str, Any] = {
         "run_folder": str(run_folder),
-        "model": str(Path(run_folder) / runs.MODEL),
+        "model": str(Path(run_folder) / folders.MODEL),
         "algo": config["algo"],
         "model_class": type(model).__name__,
         "task": task,

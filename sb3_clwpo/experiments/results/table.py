@@ -6,7 +6,7 @@
   run with fewer than ``M`` episodes has no value at ``M``. Per algorithm and task: mean and std over
   seeds (population std, ``ddof=0``), with the paper's numbers beside them.
 - IQM: the interquartile mean over seeds of the same values, with a 95% stratified bootstrap interval
-  (``rliable``, see ``sb3_clwpo.experiments.iqm``).
+  (``rliable``, see ``sb3_clwpo.experiments.results.iqm``).
 - Time-to-target: per run, the first episode ``e >= window`` at which the mean steps of episodes
   ``e-window+1..e`` reach the task's target (``<=`` where fewer steps is better, ``>=`` on cooperative
   pong), and the wall-clock seconds and env steps at that episode.
@@ -24,8 +24,8 @@ from typing import Any
 
 import numpy as np
 
-from sb3_clwpo.experiments.iqm import iqm_interval
-from sb3_clwpo.experiments.paper import (
+from sb3_clwpo.experiments.results.iqm import iqm_interval
+from sb3_clwpo.experiments.results.paper import (
     DEFAULT_TARGETS,
     HIGHER_IS_BETTER,
     PAPER_ALGOS,
@@ -34,8 +34,8 @@ from sb3_clwpo.experiments.paper import (
     task_label,
     task_sort_key,
 )
-from sb3_clwpo.experiments.registry import ALGOS, label
-from sb3_clwpo.experiments.runs import Episodes, Run, find_runs
+from sb3_clwpo.experiments.runs.folders import Episodes, Run, find_runs
+from sb3_clwpo.experiments.runs.registry import ALGOS, label
 
 DEFAULT_MARKS = (1000, 2000)
 

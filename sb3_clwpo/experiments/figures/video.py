@@ -22,8 +22,8 @@ from typing import Any
 import numpy as np
 from PIL import Image, ImageDraw, ImageFont
 
-from sb3_clwpo.experiments.probe import DEFAULT_SEED
-from sb3_clwpo.experiments.rendering import figure_env, load_figure_run, output_path, play, run_name
+from sb3_clwpo.experiments.figures.rendering import figure_env, load_figure_run, output_path, play, run_name
+from sb3_clwpo.experiments.probe.probe import DEFAULT_SEED
 
 FORMATS = ("gif", "mp4")
 DEFAULT_FPS = 15

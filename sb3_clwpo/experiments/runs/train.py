@@ -1,12 +1,12 @@
 """
 ``train``: one run of an algorithm on a task for a number of team episodes, into its own run folder.
 
-The run folder and its files are described in ``sb3_clwpo.experiments.runs``. A run whose folder has a
+The run folder and its files are described in ``sb3_clwpo.experiments.runs.folders``. A run whose folder has a
 ``done`` marker is not run again (unless ``overwrite``). A folder without it is a run that was cut off: it
-resumes from its last checkpoint (``sb3_clwpo.experiments.checkpoint``, written every ``checkpoint_minutes``
+resumes from its last checkpoint (``sb3_clwpo.experiments.runs.checkpoint``, written every ``checkpoint_minutes``
 of training) when it has one for the same configuration, and is deleted and started again otherwise. SIGINT
 (Ctrl-C) or SIGTERM while it trains writes the checkpoint at the next env step and stops there
-(``sb3_clwpo.experiments.stop_request``; ``train`` then raises ``RunStopped``).
+(``sb3_clwpo.experiments.runs.stop_request``; ``train`` then raises ``RunStopped``).
 
 Training stops after ``episodes`` team episodes (with several env copies, copies finishing on the same
 step can add a few more); the timestep budget given to ``learn`` is never reached.
@@ -38,12 +38,12 @@ from sb3_clwpo.common.callbacks import StopTrainingOnTeamEpisodes, TeamEpisodeLo
 from sb3_clwpo.common.env_util import make_vec_env
 from sb3_clwpo.common.evaluation import TeamEvalCallback, evaluate_team_policy
 from sb3_clwpo.common.tasks import TASKS
-from sb3_clwpo.experiments import checkpoint, runs
-from sb3_clwpo.experiments.config import parse_overrides, resolve_hyperparams, split_hyperparams
-from sb3_clwpo.experiments.parameter_sharing import SharedPolicyEpisodeLogger, make_parameter_sharing_env
-from sb3_clwpo.experiments.progress import EpisodeProgressBar
-from sb3_clwpo.experiments.registry import AlgoSpec, get_spec
-from sb3_clwpo.experiments.stop_request import RunStopped, checkpoint_on_stop_signals
+from sb3_clwpo.experiments.runs import checkpoint, folders
+from sb3_clwpo.experiments.runs.config import parse_overrides, resolve_hyperparams, split_hyperparams
+from sb3_clwpo.experiments.runs.parameter_sharing import SharedPolicyEpisodeLogger, make_parameter_sharing_env
+from sb3_clwpo.experiments.runs.progress import EpisodeProgressBar
+from sb3_clwpo.experiments.runs.registry import AlgoSpec, get_spec
+from sb3_clwpo.experiments.runs.stop_request import RunStopped, checkpoint_on_stop_signals
 
 # ``learn`` needs a timestep budget; the episode callback ends training long before this one.
 UNREACHABLE_TIMESTEPS = 10**12
@@ -82,10 +82,10 @@ def check_algo_kwargs(spec: AlgoSpec, algo_kwargs: Mapping[str, Any]) -> None:
 
 def _prepare_folder(path: Path, overwrite: bool) -> bool:
     """Empty the run folder; False when the run is finished and must be kept."""
-    if runs.is_finished(path) and not overwrite:
+    if folders.is_finished(path) and not overwrite:
         return False
     if path.exists():
-        if not runs.is_finished(path):
+        if not folders.is_finished(path):
             print(f"{path} holds a run that was cut off; deleting it and starting again.", file=sys.stderr)
         shutil.rmtree(path)
     path.mkdir(parents=True)
@@ -94,12 +94,12 @@ def _prepare_folder(path: Path, overwrite: bool) -> bool:
 
 def _resumable(path: Path, config: Mapping[str, Any], overwrite: bool) -> checkpoint.CheckpointState | None:
     """The checkpoint of a cut-off run of this very configuration (algorithm, task, seed, episodes, hyperparameters)."""
-    if overwrite or runs.is_finished(path) or not (path / runs.CONFIG).exists():
+    if overwrite or folders.is_finished(path) or not (path / folders.CONFIG).exists():
         return None
     state = checkpoint.load_checkpoint(path)
     if state is None:
         return None
-    saved = yaml.safe_load((path / runs.CONFIG).read_text())
+    saved = yaml.safe_load((path / folders.CONFIG).read_text())
     keys = ("algo", "task", "seed", "episodes", "hyperparams")
     if any(saved.get(key) != config[key] for key in keys):
         print(f"{path} holds a checkpoint of another configuration: it is not resumed.", file=sys.stderr)
@@ -167,7 +167,7 @@ def train(
     """
     Train ``algo`` on ``task`` for ``episodes`` team episodes and write its run folder (see the module docstring).
 
-    :param algo: A registry name (``sb3_clwpo.experiments.registry.ALGOS``)
+    :param algo: A registry name (``sb3_clwpo.experiments.runs.registry.ALGOS``)
     :param task: A task name of ``sb3_clwpo.common.tasks.TASKS``
     :param seed: Seed of the model and the training env (the evaluation env gets ``seed + 10000``)
     :param episodes: Team episodes to train for
@@ -200,7 +200,7 @@ def train(
         env_kwargs, eval_kwargs, algo_kwargs = split_hyperparams(resolved)
         check_algo_kwargs(spec, algo_kwargs)
 
-    path = runs.run_dir(log_folder, algo, task, seed)
+    path = folders.run_dir(log_folder, algo, task, seed)
     config: dict[str, Any] = {
         "algo": algo,
         "task": task,
@@ -219,20 +219,20 @@ def train(
         if not _prepare_folder(path, overwrite):
             print(f"{path} is finished; skipping it (pass --overwrite to train again).")
             return path
-        (path / runs.CONFIG).write_text(yaml.safe_dump(config, sort_keys=False))
-        command = runs.train_command(algo, task, seed, episodes, log_folder, overrides)
-        (path / runs.COMMAND).write_text(shlex.join(command) + "\n")
+        (path / folders.CONFIG).write_text(yaml.safe_dump(config, sort_keys=False))
+        command = folders.train_command(algo, task, seed, episodes, log_folder, overrides)
+        (path / folders.COMMAND).write_text(shlex.join(command) + "\n")
         resumes = 0
     else:
         resumes = state.resumes + 1
         print(f"{path}: resuming from its checkpoint at episode {state.episodes} ({state.timesteps} steps).", file=sys.stderr)
-        checkpoint.truncate_episode_log(path / runs.EPISODES, state.episodes)
+        checkpoint.truncate_episode_log(path / folders.EPISODES, state.episodes)
         checkpoint.restore_progress(path)
-        checkpoint.set_aside_progress(path / runs.TENSORBOARD, state.resumes, state.timesteps)
+        checkpoint.set_aside_progress(path / folders.TENSORBOARD, state.resumes, state.timesteps)
     run_seed = checkpoint.resumed_seed(seed, resumes)
 
     eval_env_kwargs = {key: value for key, value in env_kwargs.items() if key not in ("n_envs", "num_cpus")}
-    csv_path = str(path / runs.EPISODES)
+    csv_path = str(path / folders.EPISODES)
     env: VecEnv | None = None
     eval_env: VecEnv | None = None
     try:
@@ -255,7 +255,7 @@ def train(
             with refused_settings(algo, task):
                 model = spec.make_model(env, algo_kwargs, seed=seed, verbose=verbose)
             config["effective_settings"] = effective_settings(model)
-            (path / runs.CONFIG).write_text(yaml.safe_dump(config, sort_keys=False))
+            (path / folders.CONFIG).write_text(yaml.safe_dump(config, sort_keys=False))
         else:
             model = checkpoint.restore_model(spec.load_class(), path, env, run_seed)
             # The callbacks count on from the checkpoint (the logger's wall-clock column included).
@@ -263,7 +263,7 @@ def train(
             if not spec.parameter_sharing:
                 stop.n_episodes = state.episodes
         formats = (["stdout"] if verbose >= 1 else []) + _logger_formats()
-        model.set_logger(configure(str(path / runs.TENSORBOARD), formats))
+        model.set_logger(configure(str(path / folders.TENSORBOARD), formats))
         eval_callback = TeamEvalCallback(eval_env, log_path=str(path), verbose=0, **eval_kwargs)
         if state is not None:
             checkpoint.restore_evaluations(eval_callback, state)
@@ -288,12 +288,12 @@ def train(
         # The episode loggers keep the elapsed training time (all parts of a resumed run) when training ends.
         wall_seconds = counter.clock.elapsed_seconds
         _final_evaluation(eval_callback, model)
-        model.save(str(path / runs.MODEL))
+        model.save(str(path / folders.MODEL))
     finally:
         for vec_env in (env, eval_env):
             if vec_env is not None:
                 vec_env.close()
-    checkpoint.merge_progress(path / runs.TENSORBOARD)
+    checkpoint.merge_progress(path / folders.TENSORBOARD)
     for name in checkpoint.FOLDERS:
         shutil.rmtree(path / name, ignore_errors=True)
     summary = {
@@ -303,7 +303,7 @@ def train(
         "resumes": resumes,
     }
     # Written last: its presence is what marks the run finished.
-    (path / runs.DONE).write_text(yaml.safe_dump(summary, sort_keys=False))
+    (path / folders.DONE).write_text(yaml.safe_dump(summary, sort_keys=False))
     print(
         f"{algo} on {task}, seed {seed}: {summary['episodes']} episodes, {summary['env_steps']} env steps, "
         f"{summary['wall_seconds']} s -> {path}"

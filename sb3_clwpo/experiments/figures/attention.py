@@ -31,9 +31,9 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from torch import nn
 from torch.nn import functional
 
-from sb3_clwpo.experiments.config import ENV_SECTION
-from sb3_clwpo.experiments.probe import DEFAULT_SEED
-from sb3_clwpo.experiments.rendering import figure_env, load_figure_run, output_path, play, run_name
+from sb3_clwpo.experiments.figures.rendering import figure_env, load_figure_run, output_path, play, run_name
+from sb3_clwpo.experiments.probe.probe import DEFAULT_SEED
+from sb3_clwpo.experiments.runs.config import ENV_SECTION
 
 DEFAULT_STEP = 20
 PANEL_INCHES, TITLE_INCHES, DPI = 1.6, 0.5, 100

@@ -28,9 +28,9 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from sb3_clwpo.common.vec_env import MultiAgentVecEnv
-from sb3_clwpo.experiments.probe import DEFAULT_SEED
-from sb3_clwpo.experiments.probe_state import PONG, find_game
-from sb3_clwpo.experiments.rendering import Moment, figure_env, load_figure_run, output_path, play, run_name
+from sb3_clwpo.experiments.figures.rendering import Moment, figure_env, load_figure_run, output_path, play, run_name
+from sb3_clwpo.experiments.probe.probe import DEFAULT_SEED
+from sb3_clwpo.experiments.probe.state import PONG, find_game
 
 DEFAULT_FRAMES = 8
 PANEL_INCHES, TITLE_INCHES, CAPTION_INCHES, LINE_INCHES, DPI = 2.2, 0.3, 0.35, 0.14, 100

@@ -37,9 +37,9 @@ from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from sb3_clwpo.experiments import runs
-from sb3_clwpo.experiments.config import ENV_SECTION, resolve_hyperparams
-from sb3_clwpo.experiments.sweep import Job, JobResult
+from sb3_clwpo.experiments.runs import folders
+from sb3_clwpo.experiments.runs.config import ENV_SECTION, resolve_hyperparams
+from sb3_clwpo.experiments.runs.jobs import Job, JobResult
 
 # Exit status of a job that ``train`` gave none for, or whose result cannot be trusted: its worker died on
 # every attempt, the task itself failed, or the log folder is not shared. Like ssh's 255 for its own errors.
@@ -257,9 +257,9 @@ class RayBackend:
                 if reason:
                     # The exit status stays that of the last attempt: BACKEND_FAILURE, or -N for signal N.
                     print(f"[sweep] {name}: {reason} on every one of {self.max_attempts} attempts.", flush=True)
-                elif returncode == 0 and not runs.is_finished(job.path(log_folder)):
+                elif returncode == 0 and not folders.is_finished(job.path(log_folder)):
                     print(
-                        f"[sweep] {name} finished on node {node}, but {job.path(log_folder) / runs.DONE} is not visible "
+                        f"[sweep] {name} finished on node {node}, but {job.path(log_folder) / folders.DONE} is not visible "
                         "here: the log folder must be on a filesystem every node shares.",
                         file=sys.stderr,
                         flush=True,

@@ -17,8 +17,8 @@ import numpy as np
 from stable_baselines3.common.base_class import BaseAlgorithm
 
 from sb3_clwpo.common.vec_env import MultiAgentVecEnv
-from sb3_clwpo.experiments.config import ENV_SECTION
-from sb3_clwpo.experiments.probe import SUPPORTED_CLASSES, algos_of, load_finished_run, probe_env
+from sb3_clwpo.experiments.probe.probe import SUPPORTED_CLASSES, algos_of, load_finished_run, probe_env
+from sb3_clwpo.experiments.runs.config import ENV_SECTION
 
 # CLWPO and MASAC (probe's classes), MAPPO, MAMBA and the parameter-sharing PPO reference: all of them act on a
 # MultiAgentVecEnv (PPO is evaluated on one during training) and have CNN encoders.
@@ -69,7 +69,7 @@ class _StepTap:
     """
     Stands in for copy 0's ``ParallelEnv`` under SuperSuit's ``MarkovVectorEnv`` and calls ``look(env)`` right
     after each of its steps and resets, before SuperSuit's reset of a finished copy replaces the terminal state.
-    Everything else goes to the env itself (also ``probe_state.find_game``'s walk, through ``.env``).
+    Everything else goes to the env itself (also ``probe.state.find_game``'s walk, through ``.env``).
     """
 
     def __init__(self, env: Any, look: Callable[[Any], Any]) -> None:

@@ -37,7 +37,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 
 from sb3_clwpo.common.evaluation import TeamEvalCallback
-from sb3_clwpo.experiments import runs
+from sb3_clwpo.experiments.runs import folders
 
 CHECKPOINT = "checkpoint"
 PARTIAL = "checkpoint.partial"
@@ -123,7 +123,7 @@ class RunCheckpoint(BaseCallback):
             self.model.save_replay_buffer(pickled)
             with gzip.open(partial / REPLAY_BUFFER, "wb", compresslevel=COMPRESS_LEVEL) as file:
                 file.write(pickled.getbuffer())
-        copy_progress(self.run_dir / runs.TENSORBOARD, partial / PROGRESS)
+        copy_progress(self.run_dir / folders.TENSORBOARD, partial / PROGRESS)
         evaluations: dict[str, list[Any]] = {
             "timesteps": [int(x) for x in self.eval_callback.evaluations_timesteps],
             "results": [[float(r) for r in row] for row in self.eval_callback.evaluations_results],
@@ -226,7 +226,7 @@ def restore_progress(run_dir: Path) -> None:
     """
     folder = checkpoint_folder(run_dir)
     if folder is not None and (folder / PROGRESS).is_dir():
-        copy_progress(folder / PROGRESS, Path(run_dir) / runs.TENSORBOARD)
+        copy_progress(folder / PROGRESS, Path(run_dir) / folders.TENSORBOARD)
 
 
 def progress_part(tb_dir: Path, index: int) -> Path:
