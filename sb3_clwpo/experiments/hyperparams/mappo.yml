@@ -6,9 +6,8 @@
 # GAE lambda 0.95, value normalisation on, learning rate 5e-4. Frame stacking stands in for the reference's
 # recurrent policy.
 # Rollout and epochs are not the reference's (200 steps, 15 epochs of one minibatch, meant for vector
-# observations): on pistonball_5 seed 0 these (with CnnPolicy's shared encoder) averaged 42.40 steps over the
-# first 150 episodes in 111 s, the reference's settings with separate encoders 39.39 in 627 s; both reached the
-# 31-step target at episode 102-103 (docs/experiments.md, "MAPPO's pixel settings"; benchmarks/results/mappo_screen/).
+# observations): on pixels these reach the same 31-step target in a sixth of the time (docs/experiments.md,
+# "MAPPO's pixel settings").
 default:
   policy: CnnPolicy
   n_steps: 128  # steps of each copy per rollout
