@@ -1,7 +1,7 @@
 """
 Checkpoints of a run in progress, so that ``train`` resumes a run that was cut off instead of starting it again.
 
-A run of 1K cooperative-pong episodes can outlast the machine it started on (a CPU session, a preempted cluster
+A run of 1K cooperative-pong episodes can outlast the machine it started on (a time-limited machine, a preempted cluster
 node). ``RunCheckpoint`` writes ``<run>/checkpoint/`` at the first team-episode end after every ``every_seconds`` of
 training (and at once when SIGINT or SIGTERM asks the run to stop, ``stop_request``): the model (SB3's ``save``),
 its replay buffer (SB3's ``save_replay_buffer``, for off-policy algorithms, through gzip), a copy of the logger's

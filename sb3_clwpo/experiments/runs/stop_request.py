@@ -1,6 +1,6 @@
 """
 Stopping a run on request without losing its training: SIGINT (Ctrl-C) or SIGTERM (``kill``, a cluster's
-preemption notice, the end of a session) makes ``train`` write its checkpoint at the next env step and stop there,
+preemption notice, a machine's time running out) makes ``train`` write its checkpoint at the next env step and stop there,
 instead of dying with up to ``checkpoint_minutes`` of training since the last checkpoint lost.
 
 - ``checkpoint_on_stop_signals``: while ``learn`` runs, the first such signal only asks the run's ``RunCheckpoint``
