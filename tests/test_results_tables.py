@@ -7,27 +7,35 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from matplotlib.figure import Figure
 
 from sb3_clwpo.common.callbacks import EPISODE_LOG_FIELDS
 from sb3_clwpo.experiments.__main__ import main, parse_marks
 from sb3_clwpo.experiments.results import iqm as iqm_module
 from sb3_clwpo.experiments.results.iqm import bootstrap_iqm, iqm_interval
-from sb3_clwpo.experiments.results.plot import ablation_panels, aggregate, load_curves, make_plots, seed_label, trailing_mean
+from sb3_clwpo.experiments.results.plot import (
+    ablation_panels,
+    aggregate,
+    load_curves,
+    make_plots,
+    seed_label,
+    trailing_mean,
+)
 from sb3_clwpo.experiments.results.table import make_tables, time_to_target
 from sb3_clwpo.experiments.runs import folders
 
 # --- table ----------------------------------------------------------------------------------------------
 
 
-def write_run(root: Path, algo: str, task: str, seed: int, steps: list[int]) -> None:
-    """A synthetic run: wall-clock 2 s per episode, 5 agents, returns -steps / 10."""
+def write_run(root: Path, algo: str, task: str, seed: int, steps: list[int], seconds_per_episode: float = 2.0) -> None:
+    """A synthetic run: wall-clock ``seconds_per_episode`` per episode, 5 agents, returns -steps / 10."""
     path = folders.run_dir(root, algo, task, seed)
     path.mkdir(parents=True)
     with open(path / "episodes.csv", "w", newline="") as file:
         writer = csv.writer(file)
         writer.writerow(EPISODE_LOG_FIELDS)
         for episode, (n, total) in enumerate(zip(steps, np.cumsum(steps), strict=True), start=1):
-            writer.writerow([episode, n, -n / 10, 5 * total, 2.0 * episode])
+            writer.writerow([episode, n, -n / 10, 5 * total, seconds_per_episode * episode])
     (path / "done").write_text("")
 
 
@@ -178,13 +186,38 @@ def test_legend_says_where_a_short_run_ends() -> None:
 
 def test_plot_writes_figures(synthetic_logs: Path, tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     out = tmp_path / "plots"
-    assert make_plots([synthetic_logs], out, smooth=10) == [out / "fig2_returns.png"]
+    figure_2 = [out / "fig2_returns.png", out / "fig2_returns_wallclock.png"]
+    assert make_plots([synthetic_logs], out, smooth=10) == figure_2
     assert "fig5_ablations.png not written" in capsys.readouterr().out
     write_run(synthetic_logs, "clwpo_image", "pistonball_5", 0, [35] * 120)
     written = make_plots([synthetic_logs], out, smooth=10)
-    assert written == [out / "fig2_returns.png", out / "fig5_ablations.png"]
+    assert written == [*figure_2, out / "fig5_ablations.png"]
     for path in written:
         assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and path.stat().st_size > 10_000
+
+
+def test_wallclock_figure_draws_the_returns_against_wall_seconds(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    logs = tmp_path / "logs"
+    # Seed 0: 2 s per episode, returns -0.1 k at episode k (-0.05 t at its t = 2k seconds); seed 1: 3 s, returns -2.
+    write_run(logs, "clwpo", "pistonball_5", 0, list(range(1, 31)))
+    write_run(logs, "clwpo", "pistonball_5", 1, [20] * 30, seconds_per_episode=3.0)
+    drawn: list[Figure] = []
+    monkeypatch.setattr(Figure, "savefig", lambda figure, path, **kwargs: drawn.append(figure))
+    out = tmp_path / "plots"
+    assert make_plots([logs], out, smooth=1)[1] == out / "fig2_returns_wallclock.png"
+    axes = drawn[1].axes[0]
+    mean, seed_0, seed_1 = axes.lines  # the mean over seeds, then each seed's own line
+    # Each seed's line is its episodes.csv: wall_seconds against team_return.
+    np.testing.assert_allclose(seed_0.get_xdata(), 2.0 * np.arange(1, 31))
+    np.testing.assert_allclose(seed_0.get_ydata(), -0.1 * np.arange(1, 31))
+    np.testing.assert_allclose(seed_1.get_xdata(), 3.0 * np.arange(1, 31))
+    # The mean runs where both seeds have returns: from seed 1's first episode end (3 s) to seed 0's last (60 s).
+    seconds = mean.get_xdata()
+    assert seconds[0] == pytest.approx(3.0) and seconds[-1] == pytest.approx(60.0) and np.all(np.diff(seconds) > 0)
+    np.testing.assert_allclose(mean.get_ydata(), (-0.05 * seconds - 2.0) / 2)
+    assert axes.get_xscale() == "log" and "(2 seeds)" in axes.get_legend().get_texts()[0].get_text()
+    # The episode figure beside it keeps training episodes on its x axis.
+    np.testing.assert_array_equal(drawn[0].axes[0].lines[0].get_xdata(), np.arange(1, 31))
 
 
 def test_fig5_has_a_panel_per_ablation_group(synthetic_logs: Path) -> None:

@@ -234,7 +234,7 @@ def make_parser() -> argparse.ArgumentParser:
     table.add_argument("--tasks", nargs="+")
     table.set_defaults(handler=_table)
 
-    plot = commands.add_parser("plot", help="Fig. 2 (team return vs episodes) and Fig. 5 ablation panels as PNG")
+    plot = commands.add_parser("plot", help="Fig. 2 (team return vs episodes, vs seconds) and Fig. 5 ablation panels as PNG")
     plot.add_argument("--log-folder", nargs="+", default=["logs"])
     plot.add_argument("--out", help="folder of the PNGs (default: the first --log-folder)")
     plot.add_argument("--smooth", type=int, default=50, help="episodes of the trailing mean of each run's returns")

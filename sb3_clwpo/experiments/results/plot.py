@@ -1,5 +1,6 @@
 """
-``plot``: Fig. 2 (average team return vs training episodes) and Fig. 5-style ablation panels, as PNG.
+``plot``: Fig. 2 (average team return vs training episodes, and vs wall-clock seconds) and Fig. 5-style ablation
+panels, as PNG.
 
 Each run's ``team_return`` is smoothed with a trailing mean over ``smooth`` episodes (fewer at the
 start); at each episode, the curve is the mean over the seeds that have that episode, and the band
@@ -8,6 +9,9 @@ per task. Runs cut off early (or still running) count where they have episodes; 
 episode each curve has all its seeds.
 
 - ``fig2_returns.png``: the algorithms that are not ablations;
+- ``fig2_returns_wallclock.png``: the same curves against the seconds of training (each run's ``wall_seconds``), on a
+  log axis (the algorithms' runs take from minutes to hours); the mean and band over seeds run up to the end of the
+  shortest seed, and each seed's own line is drawn thin beside them (``wallclock_curve``);
 - ``fig5_ablations.png``: the paper's Fig. 5 layout: on each task with ablation runs (one row per task),
   one panel per ablation group of the registry (``ABLATION_GROUPS``: (a) sequence length, (b) rollout
   length, (c) policy learning, (d) representation), each with the ablated algorithm beside the group's
@@ -27,15 +31,27 @@ from sb3_clwpo.experiments.runs.folders import find_runs
 from sb3_clwpo.experiments.runs.registry import ABLATION_GROUPS, ALGOS, algo_sort_key, label
 
 DEFAULT_SMOOTH = 50
+WALLCLOCK_POINTS = 300  # points of the wall-clock curves' common time grid
 
 
 class Curve(NamedTuple):
-    """Mean and standard error over seeds at each episode (1-based), and how many seeds each has."""
+    """
+    Mean and standard error over seeds at each point of the x axis, how many seeds each point averages, and, for a
+    wall-clock curve, each seed's own line ``(x, y)``.
+    """
 
-    episodes: np.ndarray
+    x: np.ndarray  # training episodes (1-based), or seconds of training for a wall-clock curve
     mean: np.ndarray
     sem: np.ndarray
     n_seeds: np.ndarray
+    seeds: tuple[tuple[np.ndarray, np.ndarray], ...] = ()
+
+
+class SmoothedRun(NamedTuple):
+    """One run's smoothed team returns, one per episode, and the seconds of training at each episode's end."""
+
+    wall_seconds: np.ndarray
+    team_return: np.ndarray
 
 
 def trailing_mean(values: np.ndarray, window: int) -> np.ndarray:
@@ -75,16 +91,44 @@ def seed_label(name: str, n_seeds: np.ndarray) -> str:
     return f"{name} ({most} seed{plural} to episode {until}, {last} to {len(n_seeds)})"
 
 
-def load_curves(log_folders: Sequence[str | Path], smooth: int = DEFAULT_SMOOTH) -> dict[str, dict[str, Curve]]:
-    """``{task: {algo: Curve}}`` of the smoothed team returns of every run under ``log_folders``."""
-    returns: dict[tuple[str, str], list[np.ndarray]] = defaultdict(list)
+def wallclock_curve(runs: Sequence[SmoothedRun], points: int = WALLCLOCK_POINTS) -> Curve:
+    """
+    Mean and standard error over seeds of the smoothed team return against seconds of training.
+
+    Seeds end at different times (a seed whose policy plays longer episodes takes longer per episode), so the mean
+    is taken on a common time grid from the latest first episode's end to the earliest last episode's end, where
+    every seed has returns: a mean over the seeds still running would let the slowest seed alone draw the curve's
+    end. Each seed is interpolated linearly between its episode ends. Its whole line is kept in ``Curve.seeds``, so
+    the figure also shows how the longer seeds go on. The grid is geometric: even steps on the log axis it is drawn on.
+    """
+    start = max(run.wall_seconds[0] for run in runs)
+    end = min(run.wall_seconds[-1] for run in runs)
+    grid = np.geomspace(max(start, 1e-3), end, points) if end > start else np.array([end])
+    curve = aggregate([np.interp(grid, run.wall_seconds, run.team_return) for run in runs])
+    return curve._replace(x=grid, seeds=tuple((run.wall_seconds, run.team_return) for run in runs))
+
+
+def smoothed_runs(log_folders: Sequence[str | Path], smooth: int = DEFAULT_SMOOTH) -> dict[tuple[str, str], list[SmoothedRun]]:
+    """``{(task, algo): [SmoothedRun of each seed]}`` of every run under ``log_folders`` with at least one episode."""
+    by_key: dict[tuple[str, str], list[SmoothedRun]] = defaultdict(list)
     for run in find_runs(log_folders):
-        team_return = run.episodes().team_return
-        if len(team_return):
-            returns[(run.task, run.algo)].append(trailing_mean(team_return, smooth))
+        episodes = run.episodes()
+        if len(episodes.team_return):
+            smoothed = SmoothedRun(episodes.wall_seconds, trailing_mean(episodes.team_return, smooth))
+            by_key[(run.task, run.algo)].append(smoothed)
+    return by_key
+
+
+def load_curves(
+    log_folders: Sequence[str | Path], smooth: int = DEFAULT_SMOOTH, wallclock: bool = False
+) -> dict[str, dict[str, Curve]]:
+    """
+    ``{task: {algo: Curve}}`` of the smoothed team returns of every run under ``log_folders``: against training
+    episodes (``aggregate``), or with ``wallclock`` against seconds of training (``wallclock_curve``).
+    """
     curves: dict[str, dict[str, Curve]] = defaultdict(dict)
-    for (task, algo), per_seed in returns.items():
-        curves[task][algo] = aggregate(per_seed)
+    for (task, algo), runs in smoothed_runs(log_folders, smooth).items():
+        curves[task][algo] = wallclock_curve(runs) if wallclock else aggregate([run.team_return for run in runs])
     return curves
 
 
@@ -130,8 +174,13 @@ def ablation_panels(curves: Mapping[str, Mapping[str, Curve]]) -> list[list[Pane
     return rows
 
 
-def plot_panels(rows: Sequence[Sequence[Panel]], path: str | Path, title: str, smooth: int) -> Path:
-    """A grid of panels (rows may differ in length), one line and standard-error band per algorithm; saved as PNG."""
+def plot_panels(
+    rows: Sequence[Sequence[Panel]], path: str | Path, title: str, smooth: int, xlabel: str = "Training episodes"
+) -> Path:
+    """
+    A grid of panels (rows may differ in length), one line and standard-error band per algorithm, and each seed's
+    own line, thin, where the curves have them (then on a log x axis: wall-clock curves); saved as PNG.
+    """
     n_columns = max(len(row) for row in rows)
     figure = Figure(figsize=(4.2 * n_columns, 3.4 * len(rows)), layout="constrained")
     grid = figure.subplots(len(rows), n_columns, squeeze=False)
@@ -142,12 +191,14 @@ def plot_panels(rows: Sequence[Sequence[Panel]], path: str | Path, title: str, s
             for algo in sorted(panel.curves, key=algo_sort_key):
                 curve = panel.curves[algo]
                 name = seed_label(panel.labels.get(algo, label(algo)), curve.n_seeds)
-                (line,) = ax.plot(curve.episodes, curve.mean, label=name)
-                ax.fill_between(
-                    curve.episodes, curve.mean - curve.sem, curve.mean + curve.sem, color=line.get_color(), alpha=0.25
-                )
+                (line,) = ax.plot(curve.x, curve.mean, label=name)
+                ax.fill_between(curve.x, curve.mean - curve.sem, curve.mean + curve.sem, color=line.get_color(), alpha=0.25)
+                for x, y in curve.seeds:
+                    ax.plot(x, y, color=line.get_color(), alpha=0.35, linewidth=0.6)
+                if curve.seeds:
+                    ax.set_xscale("log")
             ax.set_title(panel.title, fontsize="medium")
-            ax.set_xlabel("Training episodes")
+            ax.set_xlabel(xlabel)
             ax.grid(alpha=0.3)
             ax.legend(fontsize="small")
         axes[0].set_ylabel(f"Average team return ({smooth}-episode mean)")
@@ -164,7 +215,8 @@ def make_plots(
     tasks: Sequence[str] | None = None,
 ) -> list[Path]:
     """
-    Write ``fig2_returns.png`` and, when ablation runs exist, ``fig5_ablations.png`` into ``out``.
+    Write ``fig2_returns.png``, ``fig2_returns_wallclock.png`` and, when ablation runs exist, ``fig5_ablations.png``
+    into ``out``.
 
     :param log_folders: Roots of run folders
     :param out: Output folder (created)
@@ -175,27 +227,24 @@ def make_plots(
     """
     if smooth < 1:
         raise ValueError(f"smooth must be >= 1, got {smooth}.")
-    curves = {
-        task: {algo: curve for algo, curve in by_algo.items() if algos is None or algo in algos}
-        for task, by_algo in load_curves(log_folders, smooth).items()
-        if tasks is None or task in tasks
-    }
-    curves = {task: by_algo for task, by_algo in curves.items() if by_algo}
+    curves = _select(load_curves(log_folders, smooth), algos, tasks)
     if not curves:
         raise ValueError(f"No run folders with episodes under {[str(folder) for folder in log_folders]}.")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
 
-    def ablation_of(algo: str) -> str | None:
-        spec = ALGOS.get(algo)
-        return spec.ablation_of if spec is not None else None
-
     written = []
-    main = {task: {a: c for a, c in by_algo.items() if ablation_of(a) is None} for task, by_algo in curves.items()}
-    main = {task: by_algo for task, by_algo in main.items() if by_algo}
+    main = _select(curves, algos, tasks, main_only=True)
     if main:
         title = "Average team return vs training episodes"
         written.append(plot_panels(task_panels(main), out / "fig2_returns.png", title, smooth))
+        title = (
+            "Average team return vs seconds of training\n"
+            "(mean and band up to each algorithm's shortest seed; thin lines: each seed)"
+        )
+        wallclock = task_panels(_select(load_curves(log_folders, smooth, wallclock=True), algos, tasks, main_only=True))
+        xlabel = "Seconds of training (wall clock, log scale)"
+        written.append(plot_panels(wallclock, out / "fig2_returns_wallclock.png", title, smooth, xlabel))
     ablations = ablation_panels(curves)
     if ablations:
         title = "Ablations: team return vs training episodes"
@@ -203,3 +252,28 @@ def make_plots(
     else:
         print("No ablation runs (registry entries with ablation_of) found: fig5_ablations.png not written.")
     return written
+
+
+def _ablation_of(algo: str) -> str | None:
+    """The algorithm that ``algo`` ablates (None: not an ablation, or not registered)."""
+    spec = ALGOS.get(algo)
+    return spec.ablation_of if spec is not None else None
+
+
+def _select(
+    curves: Mapping[str, Mapping[str, Curve]],
+    algos: Sequence[str] | None,
+    tasks: Sequence[str] | None,
+    main_only: bool = False,
+) -> dict[str, dict[str, Curve]]:
+    """The curves of ``algos`` on ``tasks`` (None: all), without the ablations with ``main_only``; no empty task."""
+    chosen = {
+        task: {
+            algo: curve
+            for algo, curve in by_algo.items()
+            if (algos is None or algo in algos) and not (main_only and _ablation_of(algo) is not None)
+        }
+        for task, by_algo in curves.items()
+        if tasks is None or task in tasks
+    }
+    return {task: by_algo for task, by_algo in chosen.items() if by_algo}
