@@ -7,7 +7,8 @@ timed after ``learning_starts`` so that updates run. An env step is one step of 
 linear cost in the number of agents gives a ratio of 5 / 20 = 0.25. The last column is the share of ``learn``'s time
 spent in ``train`` (the updates) at each size.
 
-    python benchmarks/agent_scaling.py [--algos clwpo masac] [--set K:V ...] | tee -a benchmarks/results/agent_scaling.txt
+    python benchmarks/agent_scaling.py [--algos clwpo masac] [--set K:V ...] \\
+        | tee -a benchmarks/results/hardware/agent_scaling/<cpu>.txt  # e.g. avx2.txt
 
 ``--set`` changes the algorithms' settings, as in ``throughput.py`` (e.g. earlier network sizes, to compare them
 in the same run).
@@ -22,8 +23,12 @@ import time
 from typing import Any
 
 import torch as th
-from throughput import cpu_description, cpu_ticks, steal_report  # benchmarks/ is the script's folder, so it is on sys.path
-from update_phases import timed
+from throughput import (  # benchmarks/ is the script's folder, so it is on sys.path
+    cpu_description,
+    cpu_ticks,
+    steal_report,
+    timed,
+)
 
 from sb3_clwpo import CLWPO, MASAC, make_vec_env
 from sb3_clwpo.experiments.config import parse_overrides

@@ -5,7 +5,8 @@ Compares the package's algorithms with SB3 ``PPO("CnnPolicy")`` on the SuperSuit
 pipeline (the usual way SB3 users train on PettingZoo), same task, same image pipeline, same machine,
 same run. Steps are agent-steps (SB3's ``num_timesteps``) for every algorithm.
 
-    python benchmarks/throughput.py [--algos masac mappo ppo] [--measure-steps 4000] | tee benchmarks/results/throughput.txt
+    python benchmarks/throughput.py [--algos masac mappo ppo] [--measure-steps 4000] \\
+        | tee -a benchmarks/results/hardware/throughput/<cpu>.txt  # e.g. avx2.txt
 
 ``mappo`` runs MAPPO with the experiments' settings (``hyperparams/mappo.yml``), ``mappo_reference`` with the
 reference implementation's (separate actor and value encoders, 15 epochs of one minibatch); ``mamba`` runs MAMBA
@@ -19,6 +20,7 @@ and off (same weights, same buffer) and prints the ratio.
 """
 
 import argparse
+import functools
 import platform
 import sys
 import time
@@ -36,6 +38,19 @@ from sb3_clwpo.experiments.parameter_sharing import make_parameter_sharing_env
 from sb3_clwpo.experiments.sweep import load_sweep
 
 TASK = "pistonball_5"
+
+
+def timed(function: Callable[..., Any], totals: dict[str, float], label: str) -> Callable[..., Any]:
+    """``function`` that adds its wall-clock to ``totals[label]``."""
+
+    @functools.wraps(function)
+    def wrapper(*args: Any, **kwargs: Any) -> Any:
+        start = time.perf_counter()
+        result = function(*args, **kwargs)
+        totals[label] += time.perf_counter() - start
+        return result
+
+    return wrapper
 
 
 def measure_learn(model: Any, warmup: int, measure: int) -> float:

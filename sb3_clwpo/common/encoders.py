@@ -26,12 +26,13 @@ def is_pixel_space(space: spaces.Space) -> bool:
 # Training batches of at least this many frames per agent run the agents' convolutions one agent at a time, in
 # channels_last, rather than as one grouped convolution: on CPU in fp32 the loop took 0.46x the grouped call's time
 # forward and backward for 5 agents x 256 frames, 0.73x for 2 agents, while acting batches (a few frames) are faster
-# grouped (benchmarks/results/update_kernels.txt). Shared weights take channels_last from the same size.
+# grouped (benchmarks/results/hardware/profiling/update_kernels/avx2.txt). Shared weights take channels_last from the
+# same size.
 PER_AGENT_CONV_MIN_BATCH = 64
 # The same choice under bf16 autocast, where the grouped channels_last call holds out longer: on AVX512-BF16 (no
 # AMX) the loop from 256 frames per agent made a whole CLWPO update 0.74-0.87x as long on pistonball_5 and 0.80-0.97x
 # on pong (two runs), while at 64 and 128 frames (MASAC's batches) it was no faster than the grouped call
-# (benchmarks/results/update_kernels_bf16.txt).
+# (benchmarks/results/hardware/profiling/update_kernels/avx512bf16.txt).
 PER_AGENT_CONV_MIN_BATCH_BF16 = 256
 
 
@@ -93,7 +94,7 @@ class _AgentConvEncoder(AgentEncoder):
             x = self._scaled(obs.reshape(batch * self.n_agents, channels, height, width))
             if batch >= PER_AGENT_CONV_MIN_BATCH:
                 # One convolution for all agents: on training batches channels_last ran it forward and backward in
-                # 0.43-0.70x the time of the default layout (64-256 frames per agent, benchmarks/update_kernels.py).
+                # 0.43-0.70x the time of the default layout (64-256 frames per agent, benchmarks/profiling/update_kernels.py).
                 x = x.contiguous(memory_format=th.channels_last)
         else:
             x = self._scaled(obs.reshape(batch, self.n_agents * channels, height, width))
@@ -105,7 +106,7 @@ class _AgentConvEncoder(AgentEncoder):
         """One agent's convolutions on its ``(B, C, H, W)`` frames, flattened: ``(B, n_flat)``."""
         # Scaled first, then into channels_last: the scaling's cast gathers the agent's strided frames into a dense
         # tensor, whose layout change is fast, while a channels_last copy of the strided uint8 slice (2 channels) was
-        # the slowest step of the encoder's input (benchmarks/results/update_kernels_frames.txt).
+        # the slowest step of the encoder's input (benchmarks/results/hardware/profiling/update_kernels/avx512bf16_frames.txt).
         x = self._scaled(obs).contiguous(memory_format=th.channels_last)
         for module in self.convs:
             x = module.agent_forward(x, agent) if isinstance(module, AgentConv2d) else module(x)

@@ -42,7 +42,7 @@ def _preprocess(env: ParallelEnv, image_size: int, grayscale: bool, frame_stack:
     elif isinstance(space, spaces.Box) and space.dtype != np.float32:
         env = ss.dtype_v0(env, np.float32)
     # Each agent's frame through the wrappers once per step, not twice: 1.32x the agent-steps/s on pistonball_5, 1.27x
-    # on cooperative pong (benchmarks/env_step.py).
+    # on cooperative pong (benchmarks/profiling/env_step.py).
     env = without_dropped_frames(env)
     if frame_stack > 1:
         env = ss.frame_stack_v1(env, frame_stack)

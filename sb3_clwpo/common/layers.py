@@ -120,7 +120,8 @@ class AgentConv2d(nn.Conv2d):
         Agent ``agent``'s convolution alone, on its own ``(B, in_channels, H, W)`` input, in ``channels_last``.
 
         The same weights as the grouped call (its ``agent``-th block of output channels). On large training batches a
-        loop of these runs faster than one grouped call on CPU (``_AgentConvEncoder``, ``benchmarks/update_kernels.py``).
+        loop of these runs faster than one grouped call on CPU (``_AgentConvEncoder``,
+        ``benchmarks/profiling/update_kernels.py``).
         """
         rows = slice(agent * self.agent_out_channels, (agent + 1) * self.agent_out_channels)
         weight = self.weight[rows].contiguous(memory_format=th.channels_last)

@@ -24,7 +24,8 @@ def fused_optimizer_kwargs(
 
     The fused step updates all of an optimizer's parameters in one kernel; PyTorch's default on CPU loops over them
     in Python, about ten small operations per tensor. For CLWPO's five optimizers on pistonball_5 (134 tensors,
-    16M parameters) one step of each took 8.9 ms fused against 34.3 ms (benchmarks/results/update_kernels.txt).
+    16M parameters) one step of each took 8.9 ms fused against 34.3 ms
+    (benchmarks/results/hardware/profiling/update_kernels/avx2.txt).
     """
     kwargs = dict(optimizer_kwargs or {})
     if optimizer_class in (th.optim.Adam, th.optim.AdamW) and "fused" not in kwargs and "foreach" not in kwargs:

@@ -8,7 +8,7 @@ import torch as th
 def _cpu_bf16_native() -> bool:
     """Whether the CPU has bf16 arithmetic in hardware (AVX512-BF16 or AMX), as PyTorch detects it."""
     # oneDNN also runs bf16 on AVX512 CPUs without either, by converting to fp32 and back: there one CLWPO update
-    # takes 2.6x its fp32 time (Ice Lake Xeon, benchmarks/results/throughput_icelake.txt), so "auto" must not pick it.
+    # takes 2.6x its fp32 time (Ice Lake Xeon, benchmarks/results/hardware/throughput/icelake.txt), so "auto" must not pick it.
     checks = [getattr(th.cpu, name, None) for name in ("_is_avx512_bf16_supported", "_is_amx_tile_supported")]
     return any(check is not None and bool(check()) for check in checks)
 

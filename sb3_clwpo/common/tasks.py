@@ -9,7 +9,7 @@ with one difference: PettingZoo's converter calls ``last()`` before each agent's
 renders, so every agent's frame was cut from the screen twice per step. ``LastWithoutObservation`` skips the
 dropped one; the observations, rewards and ends are the same (``tests/test_tasks.py``), and ``make_vec_env``'s
 pipeline steps 1.29x (pistonball_5) and 1.24x (cooperative pong) as many agents per second
-(``benchmarks/env_step.py``).
+(``benchmarks/profiling/env_step.py``).
 """
 
 from collections.abc import Callable

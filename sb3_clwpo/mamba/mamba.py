@@ -53,7 +53,7 @@ class MAMBA(MultiAgentOffPolicyAlgorithm):
     minibatches of 2000, clip 0.2, entropy 1e-3 annealed by 0.99998 per actor step, gamma 0.99, lambda 0.95,
     gradient norm 100, 32 x 32 latents, 256-wide networks, KL balance 0.8 without free nats, and one update per
     finished episode (the reference trains after each episode of its worker). At these sizes one pistonball_5
-    update takes about 2 minutes in fp32 on a 2-core CPU (``benchmarks/mamba_update.py``); the ``cpu`` protocol
+    update takes about 2 minutes in fp32 on a 2-core CPU (``benchmarks/profiling/mamba_update.py``); the ``cpu`` protocol
     (``experiments/protocols/cpu.yml``) runs MAMBA at smaller ones.
 
     Departures: each agent has its own network weights, as in the package's other algorithms (the reference shares

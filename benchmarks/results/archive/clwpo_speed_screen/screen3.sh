@@ -2,7 +2,7 @@
 # Issue 14's screen 3 (session 30): fewer updates with the lean heads (the default since screen 2). One update per
 # 6 or 8 env steps of the 4 copies instead of 4: 0.67x or half the update cost per env step and the replay ratio
 # with it. 32 windows every 8 env steps (the same replay ratio) measured no gain (1.89x the update time,
-# benchmarks/results/throughput_avx2.txt). Screen: pistonball_5 seeds 0-2 at 300 episodes, against the first 300
+# benchmarks/results/hardware/throughput/avx2.txt). Screen: pistonball_5 seeds 0-2 at 300 episodes, against the first 300
 # episodes of the `cpu` rows (benchmarks/results/cpu/clwpo/pistonball_5). One training at a time; run from the
 # repository root.
 set -euo pipefail

@@ -4,7 +4,7 @@
 #   7_batch_32_train_freq_8: 32 windows every 8 env steps of the 4 copies, imagination from 128 of their states: the
 #     default's replay ratio and imagination share, half the updates. On this CPU in bf16 an update of 32 windows
 #     took 1.57x one of 16 (0.78x the time per window) in a first timing, 1.83-1.84x later
-#     (benchmarks/update_batch.py), against 1.89x on the AVX2 CPU in fp32 (screen 3).
+#     (benchmarks/profiling/update_batch.py), against 1.89x on the AVX2 CPU in fp32 (screen 3).
 #   8_seq_len_32_batch_8: 8 windows of 32 steps, the default's frames per update. The ablations screen's T = 32 (16
 #     windows, twice the frames) learnt faster per episode than T = 16 on both seeds (benchmarks/results/ablations).
 #   6_default_bf16: the shipped settings, rerun here so that every arm's wall-clock comes from the same CPU.

@@ -16,7 +16,7 @@ alternating over ``--rounds`` rounds:
 
 Only the wall-clock is measured: the copies' rewards, and whether a one-update lag changes learning, are not.
 
-    python benchmarks/collect_overlap.py | tee benchmarks/results/collect_overlap.txt
+    python benchmarks/profiling/collect_overlap.py | tee -a benchmarks/results/hardware/profiling/collect_overlap/<cpu>.txt
 
 Run it alone on the machine.
 """
@@ -31,9 +31,10 @@ from collections.abc import Callable
 from multiprocessing.connection import Connection
 from typing import Any
 
+import _benchmarks_path  # noqa: F401  (benchmarks/ on sys.path, for throughput)
 import numpy as np
 import torch as th
-from throughput import cpu_description, cpu_ticks, steal_report  # benchmarks/ is the script's folder, so it is on sys.path
+from throughput import cpu_description, cpu_ticks, steal_report
 from update_phases import warm_model
 
 TASK = "pistonball_5"
@@ -135,7 +136,8 @@ def main() -> None:
         worker.join()
 
     precision = "bf16 autocast" if mixed_precision else "fp32"
-    print(f"$ python benchmarks/collect_overlap.py --train-freq {steps} --rounds {args.rounds} --repeats {args.repeats}")
+    command = "python benchmarks/profiling/collect_overlap.py"
+    print(f"$ {command} --train-freq {steps} --rounds {args.rounds} --repeats {args.repeats}")
     print(f"machine: {cpu_description()}, {threads} torch threads, torch {th.__version__}, {precision}")
     copies = model.n_envs // model.n_agents
     print(f"task {TASK}, {copies} copies x {model.n_agents} agents, {steps} env steps of the copies and one update per round")

@@ -7,7 +7,7 @@ env steps. Each ``step:`` row is one optimizer step: backward pass, gradient cli
 with ``critic_representation_weight > 0`` (the default) ``step:train/critic_loss`` also carries the CVB's
 backward pass through the encoder, GRU and latent world.
 
-    python benchmarks/update_phases.py [--task cooperative_pong] [--n-updates 10] [--mixed-precision]
+    python benchmarks/profiling/update_phases.py [--task cooperative_pong] [--n-updates 10] [--mixed-precision]
 
 Run it alone on the machine: two processes sharing two cores oversubscribe the kernels' threads and the
 times mean nothing.
@@ -15,14 +15,14 @@ times mean nothing.
 
 import argparse
 import collections
-import functools
 import time
 from collections.abc import Callable
 from typing import Any
 
+import _benchmarks_path  # noqa: F401  (benchmarks/ on sys.path, for throughput)
 import numpy as np
 import torch as th
-from throughput import cpu_description, cpu_ticks, steal_report  # benchmarks/ is the script's folder, so it is on sys.path
+from throughput import cpu_description, cpu_ticks, steal_report, timed
 
 import sb3_clwpo.clwpo.clwpo as clwpo_module
 from sb3_clwpo import CLWPO, make_vec_env
@@ -30,19 +30,6 @@ from sb3_clwpo.experiments.config import resolve_hyperparams, split_hyperparams
 
 MODULE_FUNCTIONS = ("teammate_loss", "teammate_errors", "soft_critic_loss", "soft_actor_loss", "imagination_value_loss")
 MODEL_METHODS = ("world_model_loss", "_imagine")
-
-
-def timed(function: Callable[..., Any], totals: dict[str, float], label: str) -> Callable[..., Any]:
-    """``function`` that adds its wall-clock to ``totals[label]``."""
-
-    @functools.wraps(function)
-    def wrapper(*args: Any, **kwargs: Any) -> Any:
-        start = time.perf_counter()
-        result = function(*args, **kwargs)
-        totals[label] += time.perf_counter() - start
-        return result
-
-    return wrapper
 
 
 def instrument(model: CLWPO, wrap: Callable[[Callable[..., Any], str], Callable[..., Any]]) -> None:

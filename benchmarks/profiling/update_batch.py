@@ -9,7 +9,8 @@ How one CLWPO update's time grows with its batch of windows, and how many tensor
    of ``CLWPO._update`` (the functions that ``update_phases.py`` times, plus ``observe``, the GRU loop): a per-op
    overhead of a few microseconds makes thousands of small ops a cost that no batch size amortises.
 
-    python benchmarks/update_batch.py --mixed-precision | tee benchmarks/results/update_batch_bf16.txt
+    python benchmarks/profiling/update_batch.py --mixed-precision \\
+        | tee benchmarks/results/hardware/profiling/update_batch/avx512bf16.txt
 
 Run it alone on the machine.
 """
@@ -20,8 +21,9 @@ import functools
 from collections.abc import Callable
 from typing import Any
 
+import _benchmarks_path  # noqa: F401  (benchmarks/ on sys.path, for throughput)
 import numpy as np
-from throughput import (  # benchmarks/ is the script's folder, so it is on sys.path
+from throughput import (
     cpu_description,
     cpu_ticks,
     steal_report,

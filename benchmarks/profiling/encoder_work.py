@@ -12,7 +12,7 @@ each algorithm passes an agent-step's frame through it follows from its hyperpar
 - CLWPO: once to act; each update encodes ``batch_size`` windows of ``seq_len`` team steps forward and backward
   (one representation pass), every ``train_freq`` env steps of ``n_envs`` copies.
 
-    python benchmarks/encoder_work.py | tee benchmarks/results/encoder_work.txt
+    python benchmarks/profiling/encoder_work.py | tee benchmarks/results/hardware/profiling/encoder_work/flop_counts.txt
 
 It runs the encoder on a handful of frames only, so it may run beside other work.
 """

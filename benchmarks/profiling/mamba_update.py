@@ -8,8 +8,8 @@ variant on the same buffer contents (same seed, same run) and profiles the last 
 and ``reference_shared`` / ``yml_shared`` (the same with one set of weights for all agents); ``--set KEY:VALUE``
 (as ``train --hyperparams``) overrides a MAMBA argument in every variant, to size a configuration before writing it down.
 
-    python benchmarks/mamba_update.py [--variants reference yml] [--set batch_size:8 seq_len:20]
-        [--out benchmarks/results/mamba_update_profile.txt]
+    python benchmarks/profiling/mamba_update.py [--variants reference yml] [--set batch_size:8 seq_len:20]
+        [--out benchmarks/results/hardware/profiling/mamba_update/avx2_reference_sizes.txt]
 """
 
 import argparse
@@ -18,8 +18,9 @@ from collections import defaultdict
 from collections.abc import Callable
 from typing import Any
 
+import _benchmarks_path  # noqa: F401  (benchmarks/ on sys.path, for throughput)
 import torch as th
-from throughput import TASK, cpu_description, profile_update  # benchmarks/ is the script's folder, so it is on sys.path
+from throughput import TASK, cpu_description, profile_update
 
 from sb3_clwpo import MAMBA, make_vec_env
 from sb3_clwpo.experiments.config import parse_overrides, read_hyperparams, split_hyperparams
@@ -78,7 +79,7 @@ def variant_kwargs(name: str, overrides: dict[str, Any]) -> dict[str, Any]:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--out", default="benchmarks/results/mamba_update_profile.txt")
+    parser.add_argument("--out", default="benchmarks/results/hardware/profiling/mamba_update/avx2_reference_sizes.txt")
     parser.add_argument("--variants", nargs="+", default=["reference"], help="reference, yml, *_shared")
     parser.add_argument("--set", nargs="*", default=[], metavar="KEY:VALUE", help="MAMBA arguments, as train --hyperparams")
     parser.add_argument("--repeats", type=int, default=2, help="timed updates per variant (the last one by phase)")

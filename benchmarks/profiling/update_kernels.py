@@ -30,10 +30,11 @@ Kernel choices of the update on CPU, each against what it replaced, then the who
    The first layer's input gradient is never computed in an update (the frames need none). Under bf16, the weight
    gradient is also timed in fp32 from the same bf16 values (``convolution_backward`` on fp32 copies, casts included).
 
-    python benchmarks/update_kernels.py | tee benchmarks/results/update_kernels.txt
-    python benchmarks/update_kernels.py --sections convs clwpo_update masac_update --bf16 \\
-        | tee benchmarks/results/update_kernels_bf16.txt
-    python benchmarks/update_kernels.py --sections conv_layers | tee benchmarks/results/update_kernels_conv_layers.txt
+    python benchmarks/profiling/update_kernels.py | tee benchmarks/results/hardware/profiling/update_kernels/avx2.txt
+    python benchmarks/profiling/update_kernels.py --sections convs clwpo_update masac_update --bf16 \\
+        | tee benchmarks/results/hardware/profiling/update_kernels/avx512bf16.txt
+    python benchmarks/profiling/update_kernels.py --sections conv_layers \\
+        | tee benchmarks/results/hardware/profiling/update_kernels/avx512bf16_conv_layers.txt
 
 Run it alone on the machine.
 """
@@ -44,10 +45,11 @@ import sys
 import time
 from collections.abc import Callable
 
+import _benchmarks_path  # noqa: F401  (benchmarks/ on sys.path, for throughput)
 import numpy as np
 import torch as th
 from gymnasium import spaces
-from throughput import cpu_description, cpu_ticks, steal_report  # benchmarks/ is the script's folder, so it is on sys.path
+from throughput import cpu_description, cpu_ticks, steal_report
 from torch import nn
 from update_phases import warm_model
 

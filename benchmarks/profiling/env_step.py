@@ -10,7 +10,7 @@ which SuperSuit runs its observation wrappers (colour reduction, resize, dtype) 
 wrappers as they are, the registry's env under them, and ``make_vec_env`` with both fixes (what every algorithm
 runs on; the experiments' and the benchmarks' SB3 PPO have both fixes too).
 
-    python benchmarks/env_step.py | tee benchmarks/results/env_step.txt
+    python benchmarks/profiling/env_step.py | tee -a benchmarks/results/hardware/profiling/env_step/<cpu>.txt
 
 Run it alone on the machine.
 """
@@ -20,11 +20,12 @@ import statistics
 import time
 from collections.abc import Callable
 
+import _benchmarks_path  # noqa: F401  (benchmarks/ on sys.path, for throughput)
 import numpy as np
 import torch as th
 from pettingzoo.butterfly import cooperative_pong_v6, pistonball_v6
 from pettingzoo.utils.env import ParallelEnv
-from throughput import cpu_description, cpu_ticks, steal_report  # benchmarks/ is the script's folder, so it is on sys.path
+from throughput import cpu_description, cpu_ticks, steal_report
 
 from sb3_clwpo import make_vec_env
 from sb3_clwpo.common import env_util

@@ -16,8 +16,8 @@ compiled updates in alternating rounds. Inductor caches what it compiled on disk
 cache: run with an empty one (below) for what a first ``learn`` pays.
 
     for target in local_step observe losses; do
-        TORCHINDUCTOR_CACHE_DIR=$(mktemp -d) python benchmarks/update_compile.py --target $target
-    done | tee benchmarks/results/update_compile.txt
+        TORCHINDUCTOR_CACHE_DIR=$(mktemp -d) python benchmarks/profiling/update_compile.py --target $target
+    done | tee benchmarks/results/hardware/profiling/update_compile/avx512bf16.txt
 
 Run it alone on the machine.
 """
@@ -27,8 +27,9 @@ import statistics
 from collections.abc import Callable
 from typing import Any
 
+import _benchmarks_path  # noqa: F401  (benchmarks/ on sys.path, for throughput)
 import torch as th
-from throughput import (  # benchmarks/ is the script's folder, so it is on sys.path
+from throughput import (
     cpu_description,
     cpu_ticks,
     steal_report,
@@ -79,7 +80,7 @@ def main() -> None:
     use(True)
     first = sum(update_times(model, args.first_updates))
     precision = "fp32" if args.no_mixed_precision else "bf16 autocast"
-    print(f"$ python benchmarks/update_compile.py --target {args.target} --task {args.task}")
+    print(f"$ python benchmarks/profiling/update_compile.py --target {args.target} --task {args.task}")
     print(f"machine: {cpu_description()}, {th.get_num_threads()} torch threads, torch {th.__version__}, {precision}")
     print(f"first {args.first_updates} updates with {args.target} compiled (tracing and compiling included): {first:.1f} s")
     print(f"{'round':>5}  {'eager ms':>8}  {'compiled ms':>11}  {'eager / compiled':>16}")
