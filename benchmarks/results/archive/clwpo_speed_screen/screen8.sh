@@ -10,6 +10,6 @@ run() {
         --log-folder "benchmarks/results/archive/clwpo_speed_screen/$3" --no-progress-bar
 }
 for seed in 0 1 2; do
-    run clwpo "$seed" 10_default_bf16_s36
-    run ppo "$seed" 10_ppo_s36
+    run clwpo "$seed" 10_default_bf16_rerun2
+    run ppo "$seed" 10_ppo_rerun2
 done
