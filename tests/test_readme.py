@@ -1,21 +1,28 @@
-"""The README's Python examples run as written, with their training budgets cut to a few hundred steps."""
+"""The Python examples of the README and of docs/guide.md run as written, with their training budgets cut to a few
+hundred steps."""
 
 import re
 from pathlib import Path
 
 import numpy as np
 import pytest
-from stable_baselines3.common.vec_env import VecNormalize
+from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 
 from sb3_clwpo import MASAC
 
-README = Path(__file__).resolve().parents[1] / "README.md"
+ROOT = Path(__file__).resolve().parents[1]
+README = ROOT / "README.md"
+# The guide's examples continue the README's (its VecNormalize example wraps the README's MASAC).
+EXAMPLES = (README, ROOT / "docs" / "guide.md")
 
 
 def readme_code() -> str:
-    """The README's ``python`` blocks in order, joined: later blocks use the names that earlier ones define."""
-    blocks = re.findall(r"```python\n(.*?)```", README.read_text(), flags=re.S)
-    assert blocks, "the README has no python examples"
+    """The ``python`` blocks of ``EXAMPLES`` in order, joined: later blocks use the names that earlier ones define."""
+    blocks = []
+    for document in EXAMPLES:
+        found = re.findall(r"```python\n(.*?)```", document.read_text(), flags=re.S)
+        assert found, f"{document.name} has no python examples"
+        blocks += found
     return "\n".join(blocks)
 
 
@@ -32,6 +39,10 @@ def test_readme_examples_run(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) ->
     monkeypatch.chdir(tmp_path)
     namespace: dict[str, object] = {}
     exec(compile(shrunk(readme_code()), str(README), "exec"), namespace)
+    # The README's last example: MAMBA's recurrent predict, an action and a state for every agent of every copy.
+    mamba_env = namespace["mamba_env"]
+    assert isinstance(mamba_env, VecEnv) and namespace["state"] is not None
+    assert np.asarray(namespace["actions"]).shape[0] == mamba_env.num_envs
     # What the examples save, and the last one's model on its reloaded, frozen VecNormalize env.
     assert (tmp_path / "masac_pistonball.zip").exists() and (tmp_path / "vec_normalize.pkl").exists()
     returns, lengths = namespace["returns"], namespace["lengths"]
