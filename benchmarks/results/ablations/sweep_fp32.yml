@@ -1,6 +1,6 @@
 # The `ablations` protocol (sb3_clwpo/experiments/protocols/ablations.yml) with bf16 autocast off.
-# The sweep started in session 33 on an AVX2-only AMD EPYC, where `mixed_precision: auto` means fp32,
-# and its first six runs trained in fp32. Session 34's CPU has AVX512-BF16, where `auto` would switch
+# The sweep started on 2026-12-24 on an AVX2-only AMD EPYC, where `mixed_precision: auto` means fp32,
+# and its first six runs trained in fp32. 2026-12-24's CPU has AVX512-BF16, where `auto` would switch
 # the remaining runs to bf16; this file keeps every arm and seed of Fig. 5 in the same precision.
 #
 #     cd /work/sweep   # the worktree pinned at f64fe31

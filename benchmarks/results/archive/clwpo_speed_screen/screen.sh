@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Issue 14's learning screen for CLWPO speed changes: pistonball_5 seeds 0-1 at 300 episodes (pong seed 0 at 500
+# The learning screen for CLWPO speed changes: pistonball_5 seeds 0-1 at 300 episodes (pong seed 0 at 500
 # follows for a change that passes), at the cpu protocol's settings plus one change, against the first 300 episodes
 # of the cpu rows (benchmarks/results/cpu/clwpo/pistonball_5/seed_{0,1}: 27.5 / 38.7 mean steps, the 31-step
 # target at episodes 109 / 196). One training at a time; run from the repository root.

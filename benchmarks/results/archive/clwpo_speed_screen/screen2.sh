@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Issue 14's screen 2 (session 27): leaner heads, fewer FLOPs per update at the same replay ratio. Actors, teammate
+# The speed screen 2 (2026-12-23): leaner heads, fewer FLOPs per update at the same replay ratio. Actors, teammate
 # models, critics and values at 128 hidden units instead of 256 (`net_arch`), and a 128-d encoder output instead of
 # 256 (`embed_dim`, so every agent's features f = [h, s, e] shrink from 416 to 288 dims and the critics' joint input
 # with them): one pistonball_5 update 0.82 -> 0.49 s, one pong update 0.48 -> 0.37 s (interleaved on one model

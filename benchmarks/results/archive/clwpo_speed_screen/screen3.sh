@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Issue 14's screen 3 (session 30): fewer updates with the lean heads (the default since screen 2). One update per
+# The speed screen 3 (2026-12-24): fewer updates with the lean heads (the default since screen 2). One update per
 # 6 or 8 env steps of the 4 copies instead of 4: 0.67x or half the update cost per env step and the replay ratio
 # with it. 32 windows every 8 env steps (the same replay ratio) measured no gain (1.89x the update time,
 # benchmarks/results/hardware/throughput/avx2.txt). Screen: pistonball_5 seeds 0-2 at 300 episodes, against the first 300

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Issue 14's screen 5 (session 33): one teammate model per teammate, shared by every agent that models it, instead of
+# The speed screen 5 (2026-12-24): one teammate model per teammate, shared by every agent that models it, instead of
 # one per (agent, teammate) pair: n networks instead of n^2, trained on the same (f^j, a^j) with the same loss. With
 # two agents (pong) it is the same algorithm; on pistonball_5 the 5 agents share 5 models instead of 20, so the
 # adaptive rollout lengths (Eq. 10) read per-teammate errors. Screen: pistonball_5 seeds 0-2 at 300 episodes, against

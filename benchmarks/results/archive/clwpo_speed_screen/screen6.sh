@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Issue 14's screen 6 (session 35; AMD EPYC with AVX512-BF16, no AMX, bf16 autocast as `mixed_precision: auto`
+# The speed screen 6 (2026-12-24; AMD EPYC with AVX512-BF16, no AMX, bf16 autocast as `mixed_precision: auto`
 # picks there): two ways to the pistonball_5 target sooner in wall-clock at the default's encoder work per env step.
 #   7_batch_32_train_freq_8: 32 windows every 8 env steps of the 4 copies, imagination from 128 of their states: the
 #     default's replay ratio and imagination share, half the updates. On this CPU in bf16 an update of 32 windows

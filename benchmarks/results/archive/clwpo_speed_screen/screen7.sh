@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Screen 7 (session 35, the machine of screen 6): T = 32 with the default's 16 windows on pistonball_5, the candidate
+# Screen 7 (2026-12-24, the machine of screen 6): T = 32 with the default's 16 windows on pistonball_5, the candidate
 # default from the ablations screen (benchmarks/results/ablations: on pistonball_6 it learnt faster per episode than
 # T = 16 on both seeds, at twice the frames per update). Against screen 6's 6_default_bf16 runs (same machine, same
 # session), pistonball_5 seeds 0-2 at 300 episodes, bf16 as `mixed_precision: auto` picks here. One training at a

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# After screen 7 (session 35): this machine ran the default's seed 0 2.2x faster at 19:10 than during screen 6
+# After screen 7 (2026-12-24): this machine ran the default's seed 0 2.2x faster at 19:10 than during screen 6
 # (the same episodes; the target after 60.4 s against 135.4 s), so screen 6's CLWPO-PPO wall-clock ratio may carry
 # the drift. The default CLWPO's seeds 1-2 and SB3 PPO's seeds 0-2 again, interleaved, for a same-time comparison.
 set -euo pipefail

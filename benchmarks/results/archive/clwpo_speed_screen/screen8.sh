@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
-# Screen 8 (session 36, the 2-core AMD EPYC with AVX512-BF16, bf16 as `mixed_precision: auto` picks): issue 14's
-# third target again, a second same-time measurement after session 35's (screen7_rerun.sh: 1.03x). The default
+# Screen 8 (2026-12-24, the 2-core AMD EPYC with AVX512-BF16, bf16 as `mixed_precision: auto` picks): the speed work's
+# third target again, a second same-time measurement after 2026-12-24's (screen7_rerun.sh: 1.03x). The default
 # CLWPO and SB3 PPO on pistonball_5, seeds 0-2, 300 episodes, interleaved run by run. CLWPO's numerics have not
-# changed since session 35, so its episodes should repeat 9_default_bf16_rerun's exactly. One training at a time;
+# changed since 2026-12-24, so its episodes should repeat 9_default_bf16_rerun's exactly. One training at a time;
 # run from the repository root.
 set -euo pipefail
 run() {
