@@ -64,6 +64,9 @@ class MultiAgentOffPolicyAlgorithm(MultiAgentAlgorithmMixin, OffPolicyAlgorithm)
     :param seq_len: Length ``T`` of the windows sampled from the replay buffer
     :param mixed_precision: bf16 autocast for network passes: ``"auto"`` (on where the device supports
         it), ``True`` or ``False``
+    :param update_boost: ``(factor, agent_steps)``: ``factor`` times ``gradient_steps`` right after ``learning_starts``,
+        falling linearly to 1x over the next ``agent_steps``: a high update-to-data ratio while the buffer is small
+        and each update's data is new. None: ``gradient_steps`` throughout
     """
 
     env: VecEnv | None
@@ -80,11 +83,20 @@ class MultiAgentOffPolicyAlgorithm(MultiAgentAlgorithmMixin, OffPolicyAlgorithm)
         *,
         seq_len: int = 2,
         mixed_precision: bool | str = "auto",
+        update_boost: tuple[float, int] | None = None,
         replay_buffer_class: type[ReplayBuffer] | None = None,
         replay_buffer_kwargs: dict[str, Any] | None = None,
         **kwargs: Any,
     ) -> None:
         check_learning_rate(learning_rate, "3e-4")
+        if update_boost is not None:
+            if not isinstance(update_boost, tuple | list) or len(update_boost) != 2:
+                raise ValueError(f"update_boost must be (factor, agent_steps) or None, got {update_boost!r}.")
+            check_number("update_boost[0] (factor)", update_boost[0], 1.0)
+            check_number("update_boost[1] (agent_steps)", update_boost[1], 1, integer=True)
+            update_boost = (float(update_boost[0]), int(update_boost[1]))
+        self.update_boost = update_boost
+        self._update_credit = 0.0
         # SB3 takes these as they come; a float or a string fails much later, inside the buffer or the sampler.
         for name, minimum in (("buffer_size", 1), ("batch_size", 1), ("learning_starts", 0)):
             if name in kwargs:
@@ -222,6 +234,7 @@ class MultiAgentOffPolicyAlgorithm(MultiAgentAlgorithmMixin, OffPolicyAlgorithm)
         self.policy.set_training_mode(True)
         self._update_learning_rate(self._scheduled_optimizers())
         logs: dict[str, list[float]] = {}
+        gradient_steps = self._boosted(gradient_steps)
         for _ in range(gradient_steps):
             data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env, seq_len=self.seq_len)
             for key, value in self._update(data).items():
@@ -231,6 +244,17 @@ class MultiAgentOffPolicyAlgorithm(MultiAgentAlgorithmMixin, OffPolicyAlgorithm)
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
         for key, values in logs.items():
             self.logger.record(key, float(np.mean(values)))
+
+    def _boosted(self, gradient_steps: int) -> int:
+        """``gradient_steps`` times ``update_boost``'s factor at this step, the fractions carried over to later calls."""
+        if self.update_boost is None:
+            return gradient_steps
+        factor, span = self.update_boost
+        done = min(max(self.num_timesteps - self.learning_starts, 0) / span, 1.0)
+        self._update_credit += gradient_steps * (factor + (1.0 - factor) * done)
+        steps = int(self._update_credit)
+        self._update_credit -= steps
+        return steps
 
     def _update(self, data: MultiAgentSequenceSamples) -> dict[str, float]:
         """One gradient step on a window batch; returns the values to log (full logger keys)."""

@@ -47,6 +47,8 @@ class MASAC(MultiAgentOffPolicyAlgorithm):
     :param gamma: Discount factor
     :param train_freq: Update the model every ``train_freq`` env steps (of all copies at once)
     :param gradient_steps: Gradient steps per rollout (-1: as many as env steps collected)
+    :param update_boost: ``(factor, agent_steps)``: ``factor`` times the gradient steps right after ``learning_starts``,
+        falling linearly to 1x over ``agent_steps``. None: ``gradient_steps`` throughout
     :param action_noise: Optional extra exploration noise (continuous actions)
     :param replay_buffer_class: Replay buffer class (default ``MultiAgentSequenceReplayBuffer``)
     :param replay_buffer_kwargs: Keyword arguments of the replay buffer
@@ -80,6 +82,7 @@ class MASAC(MultiAgentOffPolicyAlgorithm):
         gamma: float = 0.99,
         train_freq: int | tuple[int, str] = 1,
         gradient_steps: int = 1,
+        update_boost: tuple[float, int] | None = None,
         action_noise: Any = None,
         replay_buffer_class: type[ReplayBuffer] | None = None,
         replay_buffer_kwargs: dict[str, Any] | None = None,
@@ -109,6 +112,7 @@ class MASAC(MultiAgentOffPolicyAlgorithm):
             action_noise=action_noise,
             seq_len=2,
             mixed_precision=mixed_precision,
+            update_boost=update_boost,
             replay_buffer_class=replay_buffer_class,
             replay_buffer_kwargs=replay_buffer_kwargs,
             # Recorded in every save, so that load tells it from the joint critic of earlier saves.
