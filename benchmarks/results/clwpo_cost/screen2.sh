@@ -1,14 +1,16 @@
 #!/usr/bin/env bash
-# Screen 2 of the CLWPO-cost question: where the update work pays. CLWPO on pistonball_5 seed 0, 150 episodes, the
-# attention-critic defaults against four independent changes: 4x the updates right after learning_starts, falling to
-# 1x over 20000 agent-steps; 300 world-model-only updates before the first full one; half of each batch from each
-# copy's newest 1000 windows; learning_starts 2000 instead of 5000. Run from the repository root; one training at a time.
+# Screen 2 of the CLWPO-cost question: where the update work pays, and the temperatures' units. CLWPO on
+# pistonball_5 seed 0, 100 episodes: the attention-critic defaults against five independent changes, one each:
+# 4x the updates right after learning_starts, falling to 1x over 20000 agent-steps; 300 world-model-only updates
+# before the first full one; half of each batch from each copy's newest 1000 windows; learning_starts 2000
+# instead of 5000; temperatures in units of each agent's action gap. Run from the repository root (SEED=n for
+# another seed); one training at a time.
 set -euo pipefail
 folder=benchmarks/results/clwpo_cost/screen2
 seed=${SEED:-0}
 run() {  # arm name, then --hyperparams overrides
     local arm=$1; shift
-    python -m sb3_clwpo.experiments train --algo clwpo --task pistonball_5 --seed "$seed" --episodes 150 \
+    python -m sb3_clwpo.experiments train --algo clwpo --task pistonball_5 --seed "$seed" --episodes 100 \
         --log-folder "$folder/$arm" --no-progress-bar --checkpoint-minutes 10 ${1:+--hyperparams "$@"} \
         > "$folder/${arm}_s$seed.log" 2>&1
 }
@@ -18,3 +20,4 @@ run 1_update_boost "update_boost:[4, 20000]"
 run 2_world_model_pretraining "world_model_pretraining:300"
 run 3_recent_replay "replay_buffer_kwargs:{recent_fraction: 0.5, recent_rows: 1000}"
 run 4_learning_starts_2000 "learning_starts:2000"
+run 5_gap_scaled_temperature "gap_scaled_temperature:true"
