@@ -1,9 +1,12 @@
 """Where the update work is spent (early update boost, world-model pretraining, recent replay); gap-scaled temperatures."""
 
+from typing import Any
+
 import numpy as np
 import pytest
 import torch as th
 from gymnasium import spaces
+from stable_baselines3.common.save_util import load_from_pkl, save_to_pkl
 
 import sb3_clwpo.clwpo.clwpo as clwpo_module
 from sb3_clwpo import CLWPO, MASAC
@@ -114,3 +117,15 @@ def test_gap_scaled_temperature_reaches_the_actor_and_critic_losses(monkeypatch:
     expected = model.log_ent_coef.detach().exp()  # (after the step: the temperatures moved by at most the lr)
     th.testing.assert_close(seen["actor"], seen["critic"])
     th.testing.assert_close(seen["actor"], expected * scale, rtol=0.02, atol=0.0)
+
+
+def test_a_buffer_pickled_before_recent_replay_samples_uniformly(tmp_path: Any) -> None:
+    buffer = _filled_buffer()
+    del buffer.recent_fraction, buffer.recent_rows  # as a checkpoint written before the options had them
+    save_to_pkl(tmp_path / "buffer.pkl", buffer)
+    loaded = load_from_pkl(tmp_path / "buffer.pkl")
+    assert (loaded.recent_fraction, loaded.recent_rows) == (0.0, 1000)
+    np.random.seed(1)
+    windows = loaded.sample(8).observations
+    np.random.seed(1)
+    th.testing.assert_close(windows, _filled_buffer().sample(8).observations)

@@ -48,6 +48,9 @@ class MultiAgentSequenceReplayBuffer(ReplayBuffer):
     :param recent_rows: How many of each copy's newest window starts count as recent
     """
 
+    # Class-level defaults, so that buffers pickled before these options load with uniform replay.
+    recent_fraction: float = 0.0
+    recent_rows: int = 1000
     observations: np.ndarray
     actions: np.ndarray
     rewards: np.ndarray
