@@ -1,16 +1,10 @@
-"""Where the update work is spent (early update boost, world-model pretraining, recent replay); gap-scaled temperatures."""
+"""Where the update work is spent (an early update boost) and gap-scaled temperatures."""
 
-from typing import Any
-
-import numpy as np
 import pytest
 import torch as th
-from gymnasium import spaces
-from stable_baselines3.common.save_util import load_from_pkl, save_to_pkl
 
 import sb3_clwpo.clwpo.clwpo as clwpo_module
 from sb3_clwpo import CLWPO, MASAC
-from sb3_clwpo.common.buffers import MultiAgentSequenceReplayBuffer
 from sb3_clwpo.common.gap_scale import ActionGapScale
 from tests.conftest import TINY_CLWPO, tiny_env
 
@@ -47,42 +41,6 @@ def test_update_boost_bad_values_are_named(boost: tuple, match: str) -> None:
         CLWPO("CnnPolicy", tiny_env(), **{**TINY_CLWPO, "update_boost": boost})
 
 
-def test_world_model_pretraining_steps_the_world_model_alone_once(monkeypatch: pytest.MonkeyPatch) -> None:
-    model = CLWPO("CnnPolicy", tiny_env(), **{**TINY_CLWPO, "world_model_pretraining": 5}, seed=0)
-    stepped: list[str] = []
-    step = model._step
-    monkeypatch.setattr(model, "_step", lambda optimizer, loss, name: (stepped.append(name), step(optimizer, loss, name)))
-    model.learn(80)  # learning_starts 60, train_freq 2: the first train call pretrains, then full updates
-    assert stepped[:5] == ["world_model/total"] * 5
-    assert stepped[5] == "teammates/loss" and stepped.count("world_model/total") == 5
-    assert model._pretrained == 5 and model._n_updates > 0
-    with pytest.raises(ValueError, match="world_model_pretraining"):
-        CLWPO("CnnPolicy", tiny_env(), **{**TINY_CLWPO, "world_model_pretraining": -1})
-
-
-def _filled_buffer(**kwargs: float) -> MultiAgentSequenceReplayBuffer:
-    buffer = MultiAgentSequenceReplayBuffer(
-        400, spaces.Box(0, 1, (2,), np.float32), spaces.Discrete(3), "cpu", n_envs=4, n_agents=2, seq_len=3, **kwargs
-    )
-    for step in range(150):  # 2 copies; row k holds step k - 1 (the first add also writes the reset row)
-        obs = np.full((4, 2), step, np.float32)
-        buffer.add(obs, obs, np.zeros(4, np.int64), np.zeros(4, np.float32), np.zeros(4, bool), [{} for _ in range(4)])
-    return buffer
-
-
-def test_recent_replay_draws_its_share_from_the_newest_windows() -> None:
-    np.random.seed(0)
-    uniform = _filled_buffer().sample(2000).observations[:, 0, 0, 0].numpy()
-    recent = _filled_buffer(recent_fraction=0.5, recent_rows=20).sample(2000).observations[:, 0, 0, 0].numpy()
-    # 151 rows per copy: window starts 0..148, the newest 20 from row 129 on, which holds step 128.
-    newest = recent >= 128
-    assert abs(float((uniform >= 128).mean()) - 20 / 149) < 0.03
-    assert abs(float(newest.mean()) - (0.5 + 0.5 * 20 / 149)) < 0.04
-    assert recent.max() <= 147 and recent.min() >= 0
-    with pytest.raises(ValueError, match="recent_fraction"):
-        _filled_buffer(recent_fraction=1.5)
-
-
 def test_action_gap_scale_is_a_bias_corrected_mean_per_agent() -> None:
     scale = ActionGapScale(2, decay=0.5)
     assert th.equal(scale.scale(), th.ones(2))
@@ -117,15 +75,3 @@ def test_gap_scaled_temperature_reaches_the_actor_and_critic_losses(monkeypatch:
     expected = model.log_ent_coef.detach().exp()  # (after the step: the temperatures moved by at most the lr)
     th.testing.assert_close(seen["actor"], seen["critic"])
     th.testing.assert_close(seen["actor"], expected * scale, rtol=0.02, atol=0.0)
-
-
-def test_a_buffer_pickled_before_recent_replay_samples_uniformly(tmp_path: Any) -> None:
-    buffer = _filled_buffer()
-    del buffer.recent_fraction, buffer.recent_rows  # as a checkpoint written before the options had them
-    save_to_pkl(tmp_path / "buffer.pkl", buffer)
-    loaded = load_from_pkl(tmp_path / "buffer.pkl")
-    assert (loaded.recent_fraction, loaded.recent_rows) == (0.0, 1000)
-    np.random.seed(1)
-    windows = loaded.sample(8).observations
-    np.random.seed(1)
-    th.testing.assert_close(windows, _filled_buffer().sample(8).observations)

@@ -91,8 +91,6 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
     :param gradient_steps: Gradient steps per rollout
     :param update_boost: ``(factor, agent_steps)``: ``factor`` times the gradient steps right after ``learning_starts``,
         falling linearly to 1x over ``agent_steps``. None: ``gradient_steps`` throughout
-    :param world_model_pretraining: World-model-only updates (Eq. 7) on the first ``learning_starts`` steps, before the
-        first full update (DreamerV3 pretrains on its first data)
     :param rollout_length: ``"adaptive"`` (Eq. 10, ``h_i = max(1, ceil(k min_j eps_ij / max_j eps_ij))``) or ``"fixed"`` (k)
     :param rollout_k: The initial rollout length ``k``
     :param imagination_batch_size: Number of posterior states (of the ``B * T`` in a batch) that imagination
@@ -172,7 +170,6 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
         train_freq: int | tuple[int, str] = 4,
         gradient_steps: int = 1,
         update_boost: tuple[float, int] | None = None,
-        world_model_pretraining: int = 0,
         rollout_length: str = "adaptive",
         rollout_k: int = 5,
         imagination_batch_size: int | None = 64,
@@ -262,8 +259,6 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
             sde_support=False,
         )
         self.value_tau, self.lam = value_tau, lam
-        check_number("world_model_pretraining", world_model_pretraining, 0, integer=True)
-        self.world_model_pretraining, self._pretrained = int(world_model_pretraining), 0
         self.rollout_length, self.rollout_k, self.model_free_weight = rollout_length, int(rollout_k), float(model_free_weight)
         self.imagination_batch_size, self.imagination = imagination_batch_size, bool(imagination)
         self.n_imagined = n_imagined
@@ -371,16 +366,6 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
             variance_weight=self.variance_weight,
         )  # fmt: skip
         return posterior, cvb
-
-    def train(self, gradient_steps: int, batch_size: int = 64) -> None:
-        """``world_model_pretraining`` world-model-only updates once, then ``gradient_steps`` full updates."""
-        if self._pretrained < self.world_model_pretraining and self._buffer_ready(self.seq_len):
-            self.policy.set_training_mode(True)
-            for _ in range(self.world_model_pretraining - self._pretrained):
-                data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env, seq_len=self.seq_len)
-                self._step(self.policy.world_model_optimizer, self.world_model_loss(data)[1].total, "world_model/total")
-                self._pretrained += 1
-        super().train(gradient_steps, batch_size)
 
     def _update(self, data: MultiAgentSequenceSamples) -> dict[str, float]:
         policy, head, n = self.policy, self.policy.head, self.n_agents

@@ -43,14 +43,8 @@ class MultiAgentSequenceReplayBuffer(ReplayBuffer):
         (read from ``infos[i]["TimeLimit.truncated"]``), so that critics can bootstrap through them
     :param n_agents: Number of agents per env copy
     :param seq_len: Default number of contiguous rows per sampled window
-    :param recent_fraction: Share of each batch's windows drawn from the newest ``recent_rows`` windows of each copy
-        (replay that favours recent data, as MATWM's); the rest uniformly over all windows
-    :param recent_rows: How many of each copy's newest window starts count as recent
     """
 
-    # Class-level defaults, so that buffers pickled before these options load with uniform replay.
-    recent_fraction: float = 0.0
-    recent_rows: int = 1000
     observations: np.ndarray
     actions: np.ndarray
     rewards: np.ndarray
@@ -71,14 +65,7 @@ class MultiAgentSequenceReplayBuffer(ReplayBuffer):
         *,
         n_agents: int,
         seq_len: int = 2,
-        recent_fraction: float = 0.0,
-        recent_rows: int = 1000,
     ) -> None:
-        if not 0.0 <= recent_fraction <= 1.0:
-            raise ValueError(f"recent_fraction must be in [0, 1] (0: uniform replay), got {recent_fraction!r}.")
-        if recent_rows < 1:
-            raise ValueError(f"recent_rows must be >= 1, got {recent_rows!r}.")
-        self.recent_fraction, self.recent_rows = float(recent_fraction), int(recent_rows)
         if not isinstance(observation_space, spaces.Box):
             raise TypeError(
                 f"{type(self).__name__} only supports Box observation spaces (images or vectors), got {observation_space}"
@@ -287,27 +274,15 @@ class MultiAgentSequenceReplayBuffer(ReplayBuffer):
                 f"{int(stored.max())} in one env copy (capacity {self.capacity} per copy), and no copy holds "
                 f"{seq_len} rows yet. Collect more steps before training (raise learning_starts) or lower seq_len."
             )
-        n_recent = int(np.random.binomial(batch_size, self.recent_fraction)) if self.recent_fraction > 0 else 0
-        copies, logical_starts = self._draw_starts(n_starts, batch_size - n_recent)
-        if n_recent:
-            # The newest starts of each copy: the last recent_rows of its logical order
-            recent = np.minimum(n_starts, self.recent_rows)
-            recent_copies, offsets = self._draw_starts(recent, n_recent)
-            copies = np.concatenate([copies, recent_copies])
-            logical_starts = np.concatenate([logical_starts, n_starts[recent_copies] - recent[recent_copies] + offsets])
+        # One integer per valid (copy, start) pair makes the draw uniform over windows, not over copies
+        flat = np.random.randint(0, total_starts, size=batch_size)
+        ends = np.cumsum(n_starts)
+        copies = np.searchsorted(ends, flat, side="right")
+        logical_starts = flat - (ends[copies] - n_starts[copies])
         # Logical row 0 is the oldest row: the write position once full, row 0 before
         oldest = np.where(self.full_per_copy, self.pos_per_copy, 0)
         rows = (oldest[copies, None] + logical_starts[:, None] + np.arange(seq_len)) % self.capacity
         return self._get_samples(rows * self.n_copies + copies[:, None], env=env)
-
-    @staticmethod
-    def _draw_starts(n_starts: np.ndarray, size: int) -> tuple[np.ndarray, np.ndarray]:
-        """``size`` (copy, logical start) pairs, uniform over the ``n_starts[c]`` starts of every copy ``c``."""
-        # One integer per valid (copy, start) pair makes the draw uniform over windows, not over copies
-        flat = np.random.randint(0, int(n_starts.sum()), size=size)
-        ends = np.cumsum(n_starts)
-        copies = np.searchsorted(ends, flat, side="right")
-        return copies, flat - (ends[copies] - n_starts[copies])
 
     def _get_samples(  # type: ignore[override]
         self,

@@ -10,9 +10,11 @@ folder=benchmarks/results/clwpo_cost/screen2
 seed=${SEED:-0}
 run() {  # arm name, then --hyperparams overrides
     local arm=$1; shift
+    local csv="$folder/$arm/clwpo/pistonball_5/seed_$seed/episodes.csv"
+    if [ -f "$csv" ] && [ "$(($(wc -l < "$csv") - 1))" -ge 100 ]; then return; fi  # done: a rerun skips it
     python -m sb3_clwpo.experiments train --algo clwpo --task pistonball_5 --seed "$seed" --episodes 100 \
         --log-folder "$folder/$arm" --no-progress-bar --checkpoint-minutes 10 ${1:+--hyperparams "$@"} \
-        > "$folder/${arm}_s$seed.log" 2>&1
+        >> "$folder/${arm}_s$seed.log" 2>&1
 }
 mkdir -p "$folder"
 run 0_default
