@@ -19,7 +19,7 @@ run() {  # arm name, then --hyperparams overrides
 mkdir -p "$folder"
 run 0_default
 run 1_update_boost "update_boost:[4, 20000]"
-run 2_world_model_pretraining "world_model_pretraining:300"
-run 3_recent_replay "replay_buffer_kwargs:{recent_fraction: 0.5, recent_rows: 1000}"
+# Arms 2 (world_model_pretraining:300) and 3 (replay_buffer_kwargs recent_fraction 0.5, recent_rows 1000) ran at
+# commit 6b9173e; their options are removed since (docs/experiments.md#where-the-update-work-pays).
 run 4_learning_starts_2000 "learning_starts:2000"
 run 5_gap_scaled_temperature "gap_scaled_temperature:true"
