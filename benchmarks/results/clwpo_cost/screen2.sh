@@ -4,12 +4,13 @@
 # 4x the updates right after learning_starts, falling to 1x over 20000 agent-steps; 300 world-model-only updates
 # before the first full one; half of each batch from each copy's newest 1000 windows; learning_starts 2000
 # instead of 5000; temperatures in units of each agent's action gap. Run from the repository root (SEED=n for
-# another seed); one training at a time.
+# another seed, ARMS="0_default 1_update_boost" for some arms only); one training at a time.
 set -euo pipefail
 folder=benchmarks/results/clwpo_cost/screen2
 seed=${SEED:-0}
 run() {  # arm name, then --hyperparams overrides
     local arm=$1; shift
+    if [ -n "${ARMS:-}" ] && [[ " $ARMS " != *" $arm "* ]]; then return; fi
     local csv="$folder/$arm/clwpo/pistonball_5/seed_$seed/episodes.csv"
     if [ -f "$csv" ] && [ "$(($(wc -l < "$csv") - 1))" -ge 100 ]; then return; fi  # done: a rerun skips it
     python -m sb3_clwpo.experiments train --algo clwpo --task pistonball_5 --seed "$seed" --episodes 100 \
