@@ -89,8 +89,9 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
     :param lam: Lambda of the imagination lambda-returns
     :param train_freq: Update every ``train_freq`` env steps (of all copies at once)
     :param gradient_steps: Gradient steps per rollout
-    :param update_boost: ``(factor, agent_steps)``: ``factor`` times the gradient steps right after ``learning_starts``,
-        falling linearly to 1x over ``agent_steps``. None: ``gradient_steps`` throughout
+    :param update_boost: ``(factor, steps)``: ``factor`` times the gradient steps right after ``learning_starts``,
+        falling linearly to 1x over the next ``steps`` env steps (of all copies at once, as ``train_freq``). None:
+        ``gradient_steps`` throughout
     :param rollout_length: ``"adaptive"`` (Eq. 10, ``h_i = max(1, ceil(k min_j eps_ij / max_j eps_ij))``) or ``"fixed"`` (k)
     :param rollout_k: The initial rollout length ``k``
     :param imagination_batch_size: Number of posterior states (of the ``B * T`` in a batch) that imagination

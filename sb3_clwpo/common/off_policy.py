@@ -64,9 +64,10 @@ class MultiAgentOffPolicyAlgorithm(MultiAgentAlgorithmMixin, OffPolicyAlgorithm)
     :param seq_len: Length ``T`` of the windows sampled from the replay buffer
     :param mixed_precision: bf16 autocast for network passes: ``"auto"`` (on where the device supports
         it), ``True`` or ``False``
-    :param update_boost: ``(factor, agent_steps)``: ``factor`` times ``gradient_steps`` right after ``learning_starts``,
-        falling linearly to 1x over the next ``agent_steps``: a high update-to-data ratio while the buffer is small
-        and each update's data is new. None: ``gradient_steps`` throughout
+    :param update_boost: ``(factor, steps)``: ``factor`` times ``gradient_steps`` right after ``learning_starts``,
+        falling linearly to 1x over the next ``steps`` env steps (of all copies at once, as ``train_freq``, so that
+        the span is the same number of team steps whatever the team): a high update-to-data ratio while the buffer is
+        small and each update's data is new. None: ``gradient_steps`` throughout
     """
 
     env: VecEnv | None
@@ -91,9 +92,9 @@ class MultiAgentOffPolicyAlgorithm(MultiAgentAlgorithmMixin, OffPolicyAlgorithm)
         check_learning_rate(learning_rate, "3e-4")
         if update_boost is not None:
             if not isinstance(update_boost, tuple | list) or len(update_boost) != 2:
-                raise ValueError(f"update_boost must be (factor, agent_steps) or None, got {update_boost!r}.")
+                raise ValueError(f"update_boost must be (factor, steps) or None, got {update_boost!r}.")
             check_number("update_boost[0] (factor)", update_boost[0], 1.0)
-            check_number("update_boost[1] (agent_steps)", update_boost[1], 1, integer=True)
+            check_number("update_boost[1] (steps)", update_boost[1], 1, integer=True, hint=" (env steps of all copies)")
             update_boost = (float(update_boost[0]), int(update_boost[1]))
         self.update_boost = update_boost
         self._update_credit = 0.0
@@ -250,7 +251,8 @@ class MultiAgentOffPolicyAlgorithm(MultiAgentAlgorithmMixin, OffPolicyAlgorithm)
         if self.update_boost is None:
             return gradient_steps
         factor, span = self.update_boost
-        done = min(max(self.num_timesteps - self.learning_starts, 0) / span, 1.0)
+        # num_timesteps counts agent-steps (n_envs per env step): the span is in env steps of all copies at once.
+        done = min(max(self.num_timesteps - self.learning_starts, 0) / (span * self.n_envs), 1.0)
         self._update_credit += gradient_steps * (factor + (1.0 - factor) * done)
         steps = int(self._update_credit)
         self._update_credit -= steps

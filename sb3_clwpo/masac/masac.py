@@ -47,8 +47,9 @@ class MASAC(MultiAgentOffPolicyAlgorithm):
     :param gamma: Discount factor
     :param train_freq: Update the model every ``train_freq`` env steps (of all copies at once)
     :param gradient_steps: Gradient steps per rollout (-1: as many as env steps collected)
-    :param update_boost: ``(factor, agent_steps)``: ``factor`` times the gradient steps right after ``learning_starts``,
-        falling linearly to 1x over ``agent_steps``. None: ``gradient_steps`` throughout
+    :param update_boost: ``(factor, steps)``: ``factor`` times the gradient steps right after ``learning_starts``,
+        falling linearly to 1x over the next ``steps`` env steps (of all copies at once, as ``train_freq``). None:
+        ``gradient_steps`` throughout
     :param action_noise: Optional extra exploration noise (continuous actions)
     :param replay_buffer_class: Replay buffer class (default ``MultiAgentSequenceReplayBuffer``)
     :param replay_buffer_kwargs: Keyword arguments of the replay buffer

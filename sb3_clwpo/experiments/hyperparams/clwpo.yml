@@ -16,14 +16,19 @@ default:
     eval_freq: 2000  # callback calls, i.e. steps of the vectorised env (all copies at once)
     n_eval_episodes: 4
 
-# The paper's settings: 125 cycles on pistonball, PettingZoo's time limits elsewhere.
+# The paper's settings: 125 cycles on pistonball, PettingZoo's time limits elsewhere. On pistonball, 4x the updates
+# after learning_starts, falling to 1x over 1000 env steps, reached the 31-step target in 56-73 episodes where the
+# plain schedule took 87 to more than 100 (docs/experiments.md#where-the-update-work-pays).
 pistonball_5:
+  update_boost: [4, 1000]
   env:
     max_cycles: 125
 pistonball_6:
+  update_boost: [4, 1000]
   env:
     max_cycles: 125
 pistonball:
+  update_boost: [4, 1000]
   env:
     max_cycles: 125
 # Pong's critics rank the actions only at MASAC's update rate and temperatures (docs/experiments.md, screens
