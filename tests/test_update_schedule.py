@@ -1,11 +1,8 @@
-"""Where the update work is spent (an early update boost) and gap-scaled temperatures."""
+"""Where the update work is spent: an early update boost."""
 
 import pytest
-import torch as th
 
-import sb3_clwpo.clwpo.clwpo as clwpo_module
 from sb3_clwpo import CLWPO, MASAC
-from sb3_clwpo.common.gap_scale import ActionGapScale
 from tests.conftest import TINY_CLWPO, tiny_env
 
 
@@ -40,39 +37,3 @@ def test_update_boost_counts_the_updates_of_learn() -> None:
 def test_update_boost_bad_values_are_named(boost: tuple, match: str) -> None:
     with pytest.raises(ValueError, match=match):
         CLWPO("CnnPolicy", tiny_env(), **{**TINY_CLWPO, "update_boost": boost})
-
-
-def test_action_gap_scale_is_a_bias_corrected_mean_per_agent() -> None:
-    scale = ActionGapScale(2, decay=0.5)
-    assert th.equal(scale.scale(), th.ones(2))
-    q = th.tensor([[[0.0, 1.0, 3.0], [1.0, 1.0, 1.0]], [[0.0, 0.0, 1.0], [2.0, 0.0, 0.0]]])  # (B=2, n=2, A=3)
-    scale.update(q, th.tensor([[1.0, 1.0], [1.0, 0.0]]))  # agent 0's gaps 3 and 1, agent 1's 0 (its 2 is masked)
-    th.testing.assert_close(scale.scale(), th.tensor([2.0, 1e-2]))
-    scale.update(q[:1], th.ones(1, 2))  # gaps 3 and 0: (0.5 * 0.5 * 2 + 0.5 * 3) / 0.75
-    th.testing.assert_close(scale.scale(), th.tensor([(0.5 + 1.5) / 0.75, 1e-2]))
-    scale.update(th.zeros(4, 2), th.ones(4, 2))  # continuous actions have no gap: nothing changes
-    th.testing.assert_close(scale.scale(), th.tensor([(0.5 + 1.5) / 0.75, 1e-2]))
-
-
-def test_gap_scaled_temperature_reaches_the_actor_and_critic_losses(monkeypatch: pytest.MonkeyPatch) -> None:
-    model = CLWPO("CnnPolicy", tiny_env(), **{**TINY_CLWPO, "gap_scaled_temperature": True}, seed=0)
-    model.learn(100)
-    scale = model.gap_scale.scale().clone()
-    assert model.gap_scale.weight > 0 and not th.allclose(scale, th.ones_like(scale))
-    seen: dict[str, th.Tensor] = {}
-    actor_loss, critic_loss = clwpo_module.soft_actor_loss, clwpo_module.soft_critic_loss
-
-    def actor(*args: object) -> object:
-        seen["actor"] = args[-1]  # type: ignore[assignment]
-        return actor_loss(*args)  # type: ignore[arg-type]
-
-    def critic(*args: object) -> object:
-        seen["critic"] = args[-2]  # type: ignore[assignment]
-        return critic_loss(*args)  # type: ignore[arg-type]
-
-    monkeypatch.setattr(clwpo_module, "soft_actor_loss", actor)
-    monkeypatch.setattr(clwpo_module, "soft_critic_loss", critic)
-    model.train(1, model.batch_size)
-    expected = model.log_ent_coef.detach().exp()  # (after the step: the temperatures moved by at most the lr)
-    th.testing.assert_close(seen["actor"], seen["critic"])
-    th.testing.assert_close(seen["actor"], expected * scale, rtol=0.02, atol=0.0)

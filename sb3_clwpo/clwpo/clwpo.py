@@ -27,7 +27,6 @@ from sb3_clwpo.clwpo.return_normalization import ReturnNormalizer
 from sb3_clwpo.clwpo.teammate_models import teammate_errors, teammate_loss
 from sb3_clwpo.clwpo.world_model import Posterior
 from sb3_clwpo.common.attention_critic import DEFAULT_CRITIC_TYPE
-from sb3_clwpo.common.gap_scale import ActionGapScale
 from sb3_clwpo.common.masking import masked_mean
 from sb3_clwpo.common.multi_agent import check_finite, check_number
 from sb3_clwpo.common.off_policy import MultiAgentOffPolicyAlgorithm
@@ -128,8 +127,6 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
         steps, so at ``learning_rate`` a temperature moves by only about 0.2 in log space over a 300-episode run.
         The default, 10 times that, let pistonball_5's temperatures follow the policies (screens 13-14,
         ``docs/experiments.md``)
-    :param gap_scaled_temperature: Temperatures in units of each agent's running action gap
-        (``common/gap_scale.py``): the entropy-value trade of Eq. 2-4 then does not shrink with the team
     :param target_entropy: ``"auto"`` or a float. ``"auto"``: ``0.5 log|A|`` for discrete actions (half of a uniform
         policy's; MASAC's 0.89 drove the policies back towards uniform once they had learned pistonball_5),
         ``-act_dim`` for continuous ones
@@ -188,7 +185,6 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
         critic_representation_weight: float = 1.0,
         ent_coef: str | float = "auto",
         ent_coef_learning_rate: float | None = 3e-3,
-        gap_scaled_temperature: bool = False,
         target_entropy: str | float = "auto",
         action_noise: ActionNoise | None = None,
         replay_buffer_class: type[ReplayBuffer] | None = None,
@@ -270,7 +266,6 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
         if ent_coef_learning_rate is not None:
             check_number("ent_coef_learning_rate", ent_coef_learning_rate, hint=" (None: learning_rate)")
         self.ent_coef, self.target_entropy, self.ent_coef_learning_rate = ent_coef, target_entropy, ent_coef_learning_rate
-        self.gap_scaled_temperature = bool(gap_scaled_temperature)
         if _init_setup_model:
             self._setup_model()
 
@@ -288,8 +283,6 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
         tracker = getattr(self, "teammate_error_tracker", None)
         if not isinstance(tracker, TeammateErrorTracker) or tracker.n_agents != self.n_agents:
             self.teammate_error_tracker = TeammateErrorTracker(self.n_agents, self.error_decay)
-        if not isinstance(getattr(self, "gap_scale", None), ActionGapScale):
-            self.gap_scale = ActionGapScale(self.n_agents)
         if not isinstance(getattr(self, "return_normalizer", None), ReturnNormalizer):
             self.return_normalizer = ReturnNormalizer()
 
@@ -404,8 +397,6 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
 
         # 4. MASAC critics on every agent's features (Eq. 3-4).
         ent_coef = self.log_ent_coef.detach().exp()
-        if self.gap_scaled_temperature:
-            ent_coef = ent_coef * self.gap_scale.scale().to(ent_coef)
         with th.no_grad():
             next_sample = policy.act(features_next)
         # The TD target reads the detached features at t + 1 either way; only the critics' input at t may carry
@@ -429,8 +420,6 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
         sample = policy.act(features_t)
         masac_terms, entropy, q_pi = soft_actor_loss(head, policy.q_values, state, actions, sample, ent_coef)
         masac_actor_loss = masked_mean(masac_terms, valid)
-        if self.gap_scaled_temperature:
-            self.gap_scale.update(q_pi, valid)
         actor_loss = self.model_free_weight * masac_actor_loss
         imagined = self._imagine(posterior, data, horizons) if self.imagination else None
         if imagined is not None:

@@ -23,4 +23,4 @@ run 1_update_boost "update_boost:[4, 20000]"
 # Arms 2 (world_model_pretraining:300) and 3 (replay_buffer_kwargs recent_fraction 0.5, recent_rows 1000) ran at
 # commit 6b9173e; their options are removed since (docs/experiments.md#where-the-update-work-pays).
 run 4_learning_starts_2000 "learning_starts:2000"
-run 5_gap_scaled_temperature "gap_scaled_temperature:true"
+# Arm 5 (gap_scaled_temperature:true) ran at commit b420eb5; the option is removed since.
