@@ -86,6 +86,11 @@ def imagined_agents(n_starts: int, n_agents: int, n_imagined: int | None, device
     return th.rand(n_starts, n_agents, device=device).argsort(dim=1)[:, :n_imagined]
 
 
+def own_entries(x: th.Tensor, agents: th.Tensor) -> th.Tensor:
+    """``(..., N, m, n) -> (..., N, m)``: the entry of each trajectory's own agent ``agents[b, k]``."""
+    return x.gather(-1, agents.expand(*x.shape[:-1]).unsqueeze(-1)).squeeze(-1)
+
+
 def imagine(
     policy: "CLWPOPolicy",
     start: ImaginationStart,
@@ -118,10 +123,6 @@ def imagine(
         # (N, ...) -> (N, m, ...): the same start for each imagined trajectory.
         return x.detach().float().unsqueeze(1).expand(-1, n_self, *x.shape[1:])
 
-    def own_part(x: th.Tensor) -> th.Tensor:
-        # (..., N, m, n) -> (..., N, m): the entry of each trajectory's own agent.
-        return x.gather(-1, agents.expand(*x.shape[:-1]).unsqueeze(-1)).squeeze(-1)
-
     state, hidden, local, embed = (per_trajectory(x) for x in start)
     features = [representation.features(hidden, local, embed)]  # each (N, m, n, F)
     rewards, continues, entropies = [], [], []
@@ -135,7 +136,7 @@ def imagine(
                 # The actors' weights are per agent, so each runs on its own features of every trajectory; only the
                 # trajectory's own agent acts with it, and its action alone carries gradient.
                 own = policy.act(features[-1])  # (N, m, n, ...)
-                own_action, own_entropy = own.encoded, own_part(own.entropy())
+                own_action, own_entropy = own.encoded, own_entries(own.entropy(), agents)
             # Row k of the features is what its agent imagines, so that agent's model of j reads f^j of trajectory k.
             mates = head.sample(policy.teammate_params(features[-1]))
             joint = own_mask * own_action + mate_mask * mates.encoded  # (N, m, n, A)
@@ -148,13 +149,13 @@ def imagine(
                 embed = representation.predict_embed(next_hidden, local).float()
             hidden = next_hidden
             features.append(representation.features(hidden, local, embed))
-            rewards.append(own_part(reward))  # the own agent's reward in its trajectory
+            rewards.append(own_entries(reward, agents))  # the own agent's reward in its trajectory
             continues.append(cont)
             entropies.append(own_entropy)
         all_features = th.stack(features)  # (H + 1, N, m, n, F)
         # Frozen, but not without gradient: v(s_h) bootstraps the returns the actor is trained through.
         with policy.autocast():
-            values = own_part(policy.value_target(all_features.flatten(-2)).float())  # (H + 1, N, m)
+            values = own_entries(policy.value_target(all_features.flatten(-2)).float(), agents)  # (H + 1, N, m)
     cont_stack = th.stack(continues)
     returns, mask = lambda_returns(th.stack(rewards), values, cont_stack, gamma, lam, horizons[agents])
     # Weight step tau by the probability that the imagined episode has not ended before it (Dreamer).
@@ -190,6 +191,6 @@ def imagination_value_loss(policy: "CLWPOPolicy", imagination: Imagination) -> t
     """Eq. 12: regress ``v_psi_i`` (on all agents' features) on the detached lambda-returns of agent ``i``'s ``h_i`` steps."""
     with policy.autocast():
         values = policy.value(imagination.features[:-1].flatten(-2)).float()  # (H, N, m, n)
-    values = values.gather(-1, imagination.agents.expand(*values.shape[:-1]).unsqueeze(-1)).squeeze(-1)
+    values = own_entries(values, imagination.agents)
     weights = imagination.weights * imagination.mask
     return (0.5 * weights * (values - imagination.returns.detach()) ** 2).sum() / imagination.mask.sum().clamp(min=1.0)
