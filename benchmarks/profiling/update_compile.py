@@ -6,9 +6,9 @@ element-wise ops of a traced graph would cut. One ``--target`` per run is compil
 
 - ``local_step``: the representation's GRU-and-MLP step (Eq. 6, f2-f3), which ``observe`` calls once per time step;
 - ``observe``: the whole representation pass (encoder and the GRU loop over the window);
-- ``losses``: ``observe`` and the update's loss functions: ``cvb_loss`` (Eq. 7), ``soft_critic_loss`` and
-  ``soft_actor_loss`` (Eq. 2-4), ``teammate_loss`` and ``teammate_errors`` (Eq. 8-10), ``imagination_value_loss``
-  (Eq. 12).
+- ``losses``: ``observe`` and the update's loss functions: ``cvb_loss`` (Eq. 7), ``soft_next_value``,
+  ``soft_critic_loss`` and ``soft_actor_loss`` (Eq. 2-4), ``teammate_loss`` and ``teammate_errors`` (Eq. 8-10),
+  ``imagination_value_loss`` (Eq. 12).
 
 The imagination rollout is left eager: its adaptive length (Eq. 10) changes the traced loop between updates.
 Prints the time of the first updates with the compiled target (tracing, compiling, and the updates), then eager and

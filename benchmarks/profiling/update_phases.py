@@ -28,7 +28,14 @@ import sb3_clwpo.clwpo.clwpo as clwpo_module
 from sb3_clwpo import CLWPO, make_vec_env
 from sb3_clwpo.experiments.runs.config import resolve_hyperparams, split_hyperparams
 
-MODULE_FUNCTIONS = ("teammate_loss", "teammate_errors", "soft_critic_loss", "soft_actor_loss", "imagination_value_loss")
+MODULE_FUNCTIONS = (
+    "teammate_loss",
+    "teammate_errors",
+    "soft_next_value",
+    "soft_critic_loss",
+    "soft_actor_loss",
+    "imagination_value_loss",
+)
 MODEL_METHODS = ("world_model_loss", "_imagine")
 
 

@@ -17,6 +17,8 @@ from sb3_clwpo.common.soft_actor_critic import (
     resolve_target_entropy,
     soft_actor_loss,
     soft_critic_loss,
+    soft_next_value,
+    soft_td_target,
     temperature_loss,
 )
 from sb3_clwpo.common.type_aliases import MultiAgentSequenceSamples
@@ -163,11 +165,9 @@ class MASAC(MultiAgentOffPolicyAlgorithm):
         valid = (1.0 - data.is_first[:, 1]).unsqueeze(-1) * data.active[:, 0]
         ent_coef = self.log_ent_coef.detach().exp()
         with th.no_grad():
-            next_sample = policy.act(next_features)
-        critic_loss, q_value = soft_critic_loss(
-            head, policy.q_values, policy.target_q_values, state, next_state, actions, rewards,
-            data.terminated[:, 1], valid, next_sample, ent_coef, self.gamma,
-        )  # fmt: skip
+            next_value = soft_next_value(head, policy.target_q_values, next_state, policy.act(next_features), ent_coef)
+        target_q = soft_td_target(rewards, data.terminated[:, 1], self.gamma, next_value)
+        critic_loss, q_value = soft_critic_loss(head, policy.q_values, state, actions, target_q, valid)
         self._step(policy.critic_optimizer, critic_loss, "critic_loss")
 
         # Actors on detached features (the encoder learns from the critic), against the updated critics.

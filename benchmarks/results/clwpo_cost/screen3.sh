@@ -1,0 +1,22 @@
+#!/usr/bin/env bash
+# Screen 3 of the CLWPO-cost question: what makes the first episodes after learning_starts count. CLWPO on
+# pistonball_5, 80 episodes (the 50-episode target can only be reached from episode 50 on), at the shipped
+# defaults (the cpu_rerun runs are the baseline arm) against independent changes, one each: lambda-returns
+# (0.8) along each window for the critics' targets, and 8x instead of 4x the updates after learning_starts.
+# Run from the repository root (SEED=n for another seed, ARMS="..." for some arms only); one training at a time.
+set -euo pipefail
+folder=benchmarks/results/clwpo_cost/screen3
+seed=${SEED:-0}
+episodes=${EPISODES:-80}
+run() {  # arm name, then --hyperparams overrides
+    local arm=$1; shift
+    if [ -n "${ARMS:-}" ] && [[ " $ARMS " != *" $arm "* ]]; then return; fi
+    local csv="$folder/$arm/clwpo/pistonball_5/seed_$seed/episodes.csv"
+    if [ -f "$csv" ] && [ "$(($(wc -l < "$csv") - 1))" -ge "$episodes" ]; then return; fi  # done: a rerun skips it
+    python -m sb3_clwpo.experiments train --algo clwpo --task pistonball_5 --seed "$seed" --episodes "$episodes" \
+        --log-folder "$folder/$arm" --no-progress-bar --checkpoint-minutes 10 ${1:+--hyperparams "$@"} \
+        >> "$folder/${arm}_s$seed.log" 2>&1
+}
+mkdir -p "$folder"
+run 1_critic_lambda_0.8 "critic_lambda:0.8"
+run 2_update_boost_8 "update_boost:[8, 1000]"
