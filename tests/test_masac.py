@@ -11,7 +11,8 @@ from stable_baselines3.common.logger import configure
 
 from sb3_clwpo import MASAC, TeamEvalCallback, evaluate_team_policy
 from sb3_clwpo.common.callbacks import StopTrainingOnTeamEpisodes, TeamEpisodeLogger
-from sb3_clwpo.common.soft_actor_critic import action_gap, soft_state_value, soft_td_target
+from sb3_clwpo.common.distributions import CategoricalHead
+from sb3_clwpo.common.soft_actor_critic import action_gap, soft_critic_loss, soft_state_value, soft_td_target
 from tests.conftest import tiny_env
 
 
@@ -41,6 +42,20 @@ def test_soft_td_target_bootstraps_unless_terminated() -> None:
     next_v = th.tensor([[10.0, 20.0], [10.0, 20.0]])
     y = soft_td_target(rewards, th.tensor([0.0, 1.0]), 0.9, next_v)
     th.testing.assert_close(y, th.tensor([[10.0, 20.0], [1.0, 2.0]]))
+
+
+def test_soft_critic_loss_by_hand() -> None:
+    # Two critics that return fixed Q of every own action; the loss reads the taken action's Q of each, against y.
+    q = [th.tensor([[[1.0, 2.0, 3.0], [0.0, 1.0, 0.0]]], requires_grad=True), th.tensor([[[2.0, 2.0, 2.0], [1.0, 1.0, 1.0]]])]
+    actions, target = th.tensor([[2, 1]]), th.tensor([[1.0, 3.0]], requires_grad=True)
+    valid = th.tensor([[1.0, 0.0]])  # agent 1's transition does not count
+    loss, mean_q = soft_critic_loss(CategoricalHead(3), lambda *args, **kwargs: q, th.zeros(1, 4), actions, target, valid)
+    assert float(loss) == pytest.approx(0.5 * (3.0 - 1.0) ** 2 + 0.5 * (2.0 - 1.0) ** 2)
+    assert float(mean_q) == pytest.approx((3.0 + 1.0) / 2)
+    loss.backward()
+    assert target.grad is None  # the target is a regression target: no gradient through it
+    assert q[0].grad is not None and float(q[0].grad[0, 0, 2]) == pytest.approx(2.0)
+    assert float(q[0].grad[0, 1].abs().sum()) == 0.0
 
 
 def test_critic_input_layout(tiny_kwargs) -> None:

@@ -36,7 +36,6 @@ from sb3_clwpo.common.soft_actor_critic import (
     resolve_target_entropy,
     soft_actor_loss,
     soft_critic_loss,
-    soft_lambda_target,
     soft_next_value,
     soft_td_target,
     temperature_loss,
@@ -89,8 +88,6 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
     :param value_tau: Soft update coefficient of the slow value targets
     :param gamma: Discount factor
     :param lam: Lambda of the imagination lambda-returns
-    :param critic_lambda: Lambda of the critics' targets along each window (``soft_lambda_target``); 0: Eq. 4's
-        one-step target
     :param train_freq: Update every ``train_freq`` env steps (of all copies at once)
     :param gradient_steps: Gradient steps per rollout
     :param update_boost: ``(factor, steps)``: ``factor`` times the gradient steps right after ``learning_starts``,
@@ -170,7 +167,6 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
         value_tau: float = 0.02,
         gamma: float = 0.99,
         lam: float = 0.95,
-        critic_lambda: float = 0.0,
         train_freq: int | tuple[int, str] = 4,
         gradient_steps: int = 1,
         update_boost: tuple[float, int] | None = None,
@@ -261,9 +257,7 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
             seed=seed,
             sde_support=False,
         )
-        if not 0.0 <= critic_lambda <= 1.0:
-            raise ValueError(f"critic_lambda must be in [0, 1] (0: Eq. 4's one-step target), got {critic_lambda!r}.")
-        self.value_tau, self.lam, self.critic_lambda = value_tau, lam, float(critic_lambda)
+        self.value_tau, self.lam = value_tau, lam
         self.rollout_length, self.rollout_k, self.model_free_weight = rollout_length, int(rollout_k), float(model_free_weight)
         self.imagination_batch_size, self.imagination = imagination_batch_size, bool(imagination)
         self.n_imagined = n_imagined
@@ -407,14 +401,7 @@ class CLWPO(MultiAgentOffPolicyAlgorithm):
         ent_coef = self.log_ent_coef.detach().exp()
         with th.no_grad():
             next_value = soft_next_value(head, policy.target_q_values, next_state, policy.act(features_next), ent_coef)
-            if self.critic_lambda == 0:
-                target_q = soft_td_target(rewards, terminated, self.gamma, next_value)
-            else:
-                window = (data.actions.shape[0], -1, n)
-                target_q = soft_lambda_target(
-                    rewards.view(window), terminated.view(window[:2]), self.gamma, next_value.view(window),
-                    valid.view(window), self.critic_lambda,
-                ).flatten(0, 1)  # fmt: skip
+            target_q = soft_td_target(rewards, terminated, self.gamma, next_value)
         # The TD target reads the detached features at t + 1 either way; only the critics' input at t may carry
         # gradient, scaled by the weight on its way into the representation (the critics' own gradient is unscaled).
         critic_state = state

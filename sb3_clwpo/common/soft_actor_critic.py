@@ -6,8 +6,7 @@ Multi-agent soft actor-critic pieces shared by MASAC and CLWPO's model-free half
   For discrete actions it outputs one value per own action, ``Q_i(s, a^{-i}, .)``, so that the
   expectations over agent ``i``'s own policy in Eq. 2 and Eq. 4 are exact sums (discrete SAC,
   Christodoulou 2019); for continuous actions it takes the full joint action and outputs one value.
-- ``soft_state_value`` / ``soft_next_value`` / ``soft_td_target``: the soft value and the target ``y_i`` of Eq. 4;
-  ``soft_lambda_target``, its lambda-return along replay windows.
+- ``soft_state_value`` / ``soft_next_value`` / ``soft_td_target``: the soft value and the target ``y_i`` of Eq. 4.
 - ``soft_critic_loss`` (Eq. 3), ``soft_actor_loss`` (Eq. 2), ``temperature_loss`` (Eq. 5); ``action_gap``, a
   diagnostic of how far the critics rank an agent's own actions apart.
 """
@@ -104,49 +103,6 @@ def soft_td_target(rewards: th.Tensor, terminated: th.Tensor, gamma: float, next
     return rewards + (1.0 - terminated).unsqueeze(-1) * gamma * next_value
 
 
-def soft_lambda_target(
-    rewards: th.Tensor,
-    terminated: th.Tensor,
-    gamma: float,
-    next_value: th.Tensor,
-    valid: th.Tensor,
-    lam: float,
-) -> th.Tensor:
-    """
-    Eq. 4's target as a lambda-return along replay windows (Peng's Q(lambda), without off-policy correction).
-
-    For the transitions ``t = 0..L-1`` of a window, with ``V_t`` the soft value of ``s_{t+1}`` (as in Eq. 4)
-    and ``c_t`` whether the return may go on into transition ``t + 1`` (``valid`` there, and not the window's end):
-
-    ``y_t = r_{t+1} + gamma (1 - d_{t+1}) [(1 - lam c_t) V_t + lam c_t y_{t+1}]``, ``y_{L-1}`` the one-step target.
-
-    ``lam = 0`` is Eq. 4's one-step target; ``lam = 1`` the discounted return of the window's rewards,
-    bootstrapped where the window or the chain ends. A piston that moves the ball earns its rewards a few
-    steps later, after the ball has rolled on; the lambda-return carries them back to the action in one update
-    instead of one step per target-network lag. The entropy bonus enters through each ``V_t`` only: the
-    taken actions' ``-alpha log pi`` along the chain is left out, as in n-step SAC implementations.
-
-    :param rewards: ``(B, L, n)`` rewards ``r_{t+1}``
-    :param terminated: ``(B, L)`` 1 where ``s_{t+1}`` is terminal (not a time limit)
-    :param gamma: Discount factor
-    :param next_value: ``(B, L, n)`` soft values ``V_i(s_{t+1})``
-    :param valid: ``(B, L, n)`` 1 where transition ``t`` is a real transition of agent ``i``'s episode (0 where the
-        window crosses a reset and where the agent has left)
-    :param lam: The lambda in ``[0, 1]``
-    :return: ``(B, L, n)`` targets
-    """
-    chain = th.cat([valid[:, 1:], th.zeros_like(valid[:, :1])], dim=1)
-    targets = []
-    next_return = next_value[:, -1]
-    for t in reversed(range(rewards.shape[1])):
-        # Where the chain ends (always at the window's last transition) the bracket is V_t alone.
-        weight = lam * chain[:, t]
-        bracket = (1.0 - weight) * next_value[:, t] + weight * next_return
-        next_return = rewards[:, t] + gamma * (1.0 - terminated[:, t]).unsqueeze(-1) * bracket
-        targets.append(next_return)
-    return th.stack(targets[::-1], dim=1)
-
-
 QFunction = Callable[..., list[th.Tensor]]
 
 
@@ -192,7 +148,7 @@ def soft_critic_loss(
     valid: th.Tensor,
 ) -> tuple[th.Tensor, th.Tensor]:
     """
-    Eq. 3 against a target (Eq. 4's ``soft_td_target`` or ``soft_lambda_target``), averaged over valid transitions.
+    Eq. 3 against the targets of Eq. 4 (``soft_td_target``), averaged over valid transitions and agents.
 
     :param head: The action head (discrete or continuous)
     :param q_function: ``(state, actions, own_actions=None) -> [Q^m]``, each ``(B, n, n_q)``
