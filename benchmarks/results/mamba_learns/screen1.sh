@@ -1,0 +1,23 @@
+#!/usr/bin/env bash
+# Screen 1 of the MAMBA-that-learns question: pistonball_5 seed 0, 300 episodes, at the `cpu` protocol's MAMBA
+# sizes (8 windows of 20 steps, imagination from 64 states, one update per two episodes) against independent
+# changes, one each: one set of weights for every agent (the reference's), and 32 windows per world-model batch
+# instead of 8. The `cpu` rows (benchmarks/results/cpu/mamba) are the baseline arm. Run from the repository root
+# (SEED=n for another seed, ARMS="..." for some arms only); one training at a time.
+set -euo pipefail
+folder=benchmarks/results/mamba_learns/screen1
+seed=${SEED:-0}
+episodes=${EPISODES:-300}
+cpu_sizes=(batch_size:8 seq_len:20 imagination_batch_size:64 "train_freq:[2, episode]")
+run() {  # arm name, then --hyperparams overrides over the cpu sizes
+    local arm=$1; shift
+    if [ -n "${ARMS:-}" ] && [[ " $ARMS " != *" $arm "* ]]; then return; fi
+    local csv="$folder/$arm/mamba/pistonball_5/seed_$seed/episodes.csv"
+    if [ -f "$csv" ] && [ "$(($(wc -l < "$csv") - 1))" -ge "$episodes" ]; then return; fi  # done: a rerun skips it
+    python -m sb3_clwpo.experiments train --algo mamba --task pistonball_5 --seed "$seed" --episodes "$episodes" \
+        --log-folder "$folder/$arm" --no-progress-bar --checkpoint-minutes 10 --hyperparams "${cpu_sizes[@]}" "$@" \
+        >> "$folder/${arm}_s$seed.log" 2>&1
+}
+mkdir -p "$folder"
+run 1_shared_params "policy_kwargs:{share_agent_params: true}"
+run 2_batch_32 batch_size:32
