@@ -182,7 +182,8 @@ def plot_panels(
     own line, thin, where the curves have them (then on a log x axis: wall-clock curves); saved as PNG.
     """
     n_columns = max(len(row) for row in rows)
-    figure = Figure(figsize=(4.2 * n_columns, 3.4 * len(rows)), layout="constrained")
+    # At least 6.4 inches wide: the wall-clock figure's two-line title did not fit above one panel.
+    figure = Figure(figsize=(max(4.2 * n_columns, 6.4), 3.4 * len(rows)), layout="constrained")
     grid = figure.subplots(len(rows), n_columns, squeeze=False)
     for axes, row in zip(grid, rows, strict=True):
         for ax in axes[len(row) :]:
