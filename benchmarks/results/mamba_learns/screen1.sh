@@ -21,3 +21,4 @@ run() {  # arm name, then --hyperparams overrides over the cpu sizes
 mkdir -p "$folder"
 run 1_shared_params "policy_kwargs:{share_agent_params: true}"
 run 2_batch_32 batch_size:32
+run 3_symlog_rewards symlog_rewards:true
