@@ -9,8 +9,8 @@ from sb3_clwpo.clwpo.cvb import info_nce, standard_normal_kl, variance_hinge
 from sb3_clwpo.clwpo.imagination import ImaginationStart, imagination_actor_loss, imagination_value_loss, imagine
 from sb3_clwpo.clwpo.latent_world_loss import cvb_loss
 from sb3_clwpo.clwpo.teammate_models import teammate_loss
+from sb3_clwpo.clwpo.world_model import symexp, symlog
 from sb3_clwpo.common.evaluation import evaluate_team_policy
-from sb3_clwpo.common.layers import symexp, symlog
 from sb3_clwpo.common.type_aliases import MultiAgentSequenceSamples
 from tests.conftest import TINY_CLWPO, VectorTeamEnv, tiny_env
 

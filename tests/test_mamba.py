@@ -172,21 +172,6 @@ def test_reward_loss_is_half_squared_error_so_it_fits_the_mean(trained: MAMBA, m
         assert world_model_loss(world_model, posterior, data).reward.item() == pytest.approx(expected, rel=1e-5)
 
 
-def test_symlog_rewards_fit_and_imagine_on_the_symlog_scale(trained: MAMBA, monkeypatch: pytest.MonkeyPatch) -> None:
-    policy, world_model = trained.policy, trained.policy.world_model
-    data = trained.replay_buffer.sample(2, seq_len=3)
-    rewards = th.full_like(data.rewards, 8.0)
-    data = data._replace(rewards=rewards, is_first=th.zeros_like(data.is_first), active=th.ones_like(data.active))
-    posterior, _ = trained.world_model_loss(data)
-    monkeypatch.setattr(world_model, "predict_reward", lambda features: th.full(features.shape[:-1], 2.0))
-    symlog_loss = world_model_loss(world_model, posterior, data, symlog_rewards=True).reward.item()
-    assert symlog_loss == pytest.approx(0.5 * (2.0 - np.log(9.0)) ** 2, rel=1e-5)
-    assert world_model_loss(world_model, posterior, data).reward.item() == pytest.approx(0.5 * 6.0**2, rel=1e-5)
-    start = RSSMState(posterior.hidden.flatten(0, 1).detach(), posterior.latent.flatten(0, 1).detach())
-    imagined = imagine(policy, start, horizon=2, gamma=0.99, lam=0.95, symlog_rewards=True)
-    th.testing.assert_close(imagined.rewards, th.full_like(imagined.rewards, float(np.expm1(2.0))))
-
-
 def test_attention_mixes_agents(trained: MAMBA) -> None:
     world_model, n = trained.policy.world_model, trained.n_agents
     world_model.eval()
@@ -326,7 +311,6 @@ def test_bad_inputs_name_the_argument_and_the_fix(trained: MAMBA) -> None:
         ({"horizon": 0}, "horizon must be an int >= 1"),
         ({"ppo_epochs": 1.5}, "ppo_epochs must be an int >= 1"),
         ({"ppo_batch_size": 0}, "ppo_batch_size"),
-        ({"symlog_rewards": 1}, "symlog_rewards must be True or False"),
         ({"imagination_batch_size": 0}, "imagination_batch_size"),
         ({"clip_range": 1.5}, r"clip_range must be a float in \[0.0, 1.0\]"),
         ({"ent_coef": -1.0}, "ent_coef must be"),

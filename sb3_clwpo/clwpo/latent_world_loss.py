@@ -29,8 +29,7 @@ import torch as th
 import torch.nn.functional as F
 
 from sb3_clwpo.clwpo.cvb import balanced_kl, info_nce, standard_normal_kl, variance_hinge
-from sb3_clwpo.clwpo.world_model import LatentWorld, Posterior, RepresentationModel
-from sb3_clwpo.common.layers import symlog
+from sb3_clwpo.clwpo.world_model import LatentWorld, Posterior, RepresentationModel, symlog
 from sb3_clwpo.common.masking import masked_mean
 from sb3_clwpo.common.type_aliases import MultiAgentSequenceSamples
 

@@ -35,10 +35,20 @@ from gymnasium import spaces
 from torch import nn
 
 from sb3_clwpo.common.encoders import AgentEncoder, is_pixel_space, make_agent_encoder
-from sb3_clwpo.common.layers import AgentLinear, AgentMLP, symexp
+from sb3_clwpo.common.layers import AgentLinear, AgentMLP
 
 MIN_STD = 0.1
 MAX_LOCAL_STD = 1.0
+
+
+def symlog(x: th.Tensor) -> th.Tensor:
+    """``sign(x) log(1 + |x|)``: the reward head's target scale (DreamerV3), so heavy-tailed rewards do not swamp the CVB."""
+    return th.sign(x) * th.log1p(x.abs())
+
+
+def symexp(x: th.Tensor) -> th.Tensor:
+    """Inverse of ``symlog``."""
+    return th.sign(x) * th.expm1(x.abs())
 
 
 def _gaussian(params: th.Tensor) -> tuple[th.Tensor, th.Tensor]:

@@ -128,13 +128,3 @@ class AgentConv2d(nn.Conv2d):
         bias = None if self.bias is None else self.bias[rows]
         x = x.contiguous(memory_format=th.channels_last)
         return nn.functional.conv2d(x, weight, bias, self.stride, self.padding, self.dilation)
-
-
-def symlog(x: th.Tensor) -> th.Tensor:
-    """``sign(x) log(1 + |x|)``: a reward head's target scale (DreamerV3), so that heavy-tailed rewards do not swamp it."""
-    return th.sign(x) * th.log1p(x.abs())
-
-
-def symexp(x: th.Tensor) -> th.Tensor:
-    """Inverse of ``symlog``."""
-    return th.sign(x) * th.expm1(x.abs())

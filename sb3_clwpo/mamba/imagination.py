@@ -20,7 +20,6 @@ from typing import TYPE_CHECKING, NamedTuple
 import torch as th
 
 from sb3_clwpo.clwpo.lambda_return import lambda_returns
-from sb3_clwpo.common.layers import symexp
 from sb3_clwpo.common.masking import masked_mean
 from sb3_clwpo.mamba.world_model import RSSMState
 from sb3_clwpo.mappo.losses import clipped_surrogate_loss, clipped_value_loss
@@ -42,13 +41,7 @@ class ImaginedTrajectories(NamedTuple):
 
 
 def imagine(
-    policy: "MAMBAPolicy",
-    start: RSSMState,
-    horizon: int,
-    gamma: float,
-    lam: float,
-    active: th.Tensor | None = None,
-    symlog_rewards: bool = False,
+    policy: "MAMBAPolicy", start: RSSMState, horizon: int, gamma: float, lam: float, active: th.Tensor | None = None
 ) -> ImaginedTrajectories:
     """
     Roll out the agents' actors in the world model from ``start`` (no gradient anywhere).
@@ -59,7 +52,6 @@ def imagine(
     :param gamma: Discount factor
     :param lam: Lambda of the lambda-returns
     :param active: ``(N, n)`` 1 for the agents that act at the start (default: all); the others' steps are masked
-    :param symlog_rewards: The reward head predicts ``symlog(r)``: imagined rewards are its ``symexp``
     """
     world_model, n = policy.world_model, policy.n_agents
     state = RSSMState(start.hidden.detach().float(), start.latent.detach().float())
@@ -72,7 +64,6 @@ def imagine(
                 next_hidden = world_model.recur(state, sample.encoded).float()
                 transition_features = world_model.reward_features(next_hidden, state.latent)
                 reward = world_model.predict_reward(transition_features)
-                reward = symexp(reward) if symlog_rewards else reward
                 cont = th.sigmoid(world_model.continuation_logits(transition_features))
                 next_latent = world_model.prior(next_hidden).sample.float()
             actions.append(sample.action)

@@ -90,9 +90,6 @@ class MAMBA(MultiAgentOffPolicyAlgorithm):
     :param kl_scale: Weight of the KL term of the world-model loss
     :param kl_balance: KL balancing, the weight of the prior-training side (DreamerV2's 0.8)
     :param free_nats: Free nats of each KL side (0: the reference uses none)
-    :param symlog_rewards: Fit the reward head to ``symlog(r)`` and imagine ``symexp`` of its output (DreamerV3's
-        scale, which CLWPO's reward head uses): pistonball's per-agent rewards run from -12 to 14 around a median of
-        -0.1, and the squared error of raw rewards is dominated by the few large ones
     :param max_grad_norm: Gradient-norm clip of every step (``GRAD_CLIP``, ``GRAD_CLIP_POLICY``)
     :param train_freq: Update every ``train_freq``: by default ``(1, "episode")``, once per finished team episode
     :param gradient_steps: Updates per ``train_freq``
@@ -134,7 +131,6 @@ class MAMBA(MultiAgentOffPolicyAlgorithm):
         kl_scale: float = 1.0,
         kl_balance: float = 0.8,
         free_nats: float = 0.0,
-        symlog_rewards: bool = False,
         max_grad_norm: float = 100.0,
         train_freq: int | tuple[int, str] = (1, "episode"),
         gradient_steps: int = 1,
@@ -201,9 +197,6 @@ class MAMBA(MultiAgentOffPolicyAlgorithm):
         self.advantage_normalization, self.imagination_batch_size = advantage_normalization, imagination_batch_size
         self.kl_scale, self.kl_balance, self.free_nats = float(kl_scale), float(kl_balance), float(free_nats)
         self.max_grad_norm = float(max_grad_norm)
-        if not isinstance(symlog_rewards, bool | np.bool_):
-            raise ValueError(f"symlog_rewards must be True or False, got {symlog_rewards!r}.")
-        self.symlog_rewards = bool(symlog_rewards)
         if _init_setup_model:
             self._setup_model()
 
@@ -261,9 +254,7 @@ class MAMBA(MultiAgentOffPolicyAlgorithm):
         world_model = self.policy.world_model
         with self.policy.autocast():
             posterior = world_model.observe(data.observations, self.policy.head.encode(data.actions), data.is_first)
-        loss = world_model_loss(
-            world_model, posterior, data, self.kl_scale, self.kl_balance, self.free_nats, self.symlog_rewards
-        )
+        loss = world_model_loss(world_model, posterior, data, self.kl_scale, self.kl_balance, self.free_nats)
         return posterior, loss
 
     def imagine(self, posterior: Posterior, active: th.Tensor) -> ImaginedTrajectories:
@@ -282,7 +273,7 @@ class MAMBA(MultiAgentOffPolicyAlgorithm):
         world_model = self.policy.world_model
         world_model.eval()
         try:
-            return imagine(self.policy, start, self.horizon, self.gamma, self.lam, start_active, self.symlog_rewards)
+            return imagine(self.policy, start, self.horizon, self.gamma, self.lam, start_active)
         finally:
             world_model.train(self.policy.training)
 

@@ -21,7 +21,6 @@ from typing import NamedTuple
 import torch as th
 import torch.nn.functional as F
 
-from sb3_clwpo.common.layers import symlog
 from sb3_clwpo.common.masking import masked_mean
 from sb3_clwpo.common.type_aliases import MultiAgentSequenceSamples
 from sb3_clwpo.mamba.latent import balanced_categorical_kl
@@ -45,7 +44,6 @@ def world_model_loss(
     kl_scale: float = 1.0,
     kl_balance: float = 0.8,
     free_nats: float = 0.0,
-    symlog_rewards: bool = False,
 ) -> WorldModelLoss:
     """
     The world-model loss over a window batch.
@@ -56,7 +54,6 @@ def world_model_loss(
     :param kl_scale: Weight of the KL term (1 in the reference)
     :param kl_balance: KL balancing, the weight of the prior-training side (0.8)
     :param free_nats: Free nats of each KL side (0: the reference uses none)
-    :param symlog_rewards: Fit the reward head to ``symlog(r)`` (DreamerV3) instead of ``r``
     """
     features = world_model.features(posterior.hidden, posterior.latent)
     target = data.observations.float() * world_model.encoder.scale
@@ -67,8 +64,7 @@ def world_model_loss(
     transition_features = world_model.reward_features(posterior.hidden[:, 1:], posterior.latent[:, :-1])
     # ... and for the agents that acted at t (not those that had left the episode).
     valid = (1.0 - data.is_first[:, 1:]).unsqueeze(-1) * data.active[:, :-1]  # (B, T - 1, n)
-    reward_target = symlog(data.rewards[:, 1:]) if symlog_rewards else data.rewards[:, 1:]
-    reward_error = 0.5 * (world_model.predict_reward(transition_features).float() - reward_target).square()
+    reward_error = 0.5 * (world_model.predict_reward(transition_features).float() - data.rewards[:, 1:]).square()
     reward = masked_mean(reward_error, valid)
     continues = (1.0 - data.terminated[:, 1:]).unsqueeze(-1).expand(-1, -1, world_model.n_agents)
     continuation_error = F.binary_cross_entropy_with_logits(

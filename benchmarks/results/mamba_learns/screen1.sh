@@ -1,9 +1,10 @@
 #!/usr/bin/env bash
 # Screen 1 of the MAMBA-that-learns question: pistonball_5 seed 0, 300 episodes, at the `cpu` protocol's MAMBA
 # sizes (8 windows of 20 steps, imagination from 64 states, one update per two episodes) against independent
-# changes, one each: one set of weights for every agent (the reference's), and 32 windows per world-model batch
-# instead of 8. The `cpu` rows (benchmarks/results/cpu/mamba) are the baseline arm. Run from the repository root
-# (SEED=n for another seed, ARMS="..." for some arms only); one training at a time.
+# changes, one each: one set of weights for every agent (the reference's), 32 windows per world-model batch
+# instead of 8, and the reward head on the symlog scale. The `cpu` rows (benchmarks/results/cpu/mamba) are the
+# baseline arm. Run from the repository root (SEED=n for another seed, ARMS="..." for some arms only); one training
+# at a time.
 set -euo pipefail
 folder=benchmarks/results/mamba_learns/screen1
 seed=${SEED:-0}
@@ -21,4 +22,4 @@ run() {  # arm name, then --hyperparams overrides over the cpu sizes
 mkdir -p "$folder"
 run 1_shared_params "policy_kwargs:{share_agent_params: true}"
 run 2_batch_32 batch_size:32
-run 3_symlog_rewards symlog_rewards:true
+# Arm 3 (symlog_rewards:true) ran at commit ff650aa; the option is removed since.
