@@ -19,6 +19,11 @@ POSSIBLE_AGENTS = {
 }
 
 
+# Pursuit where one pursuer on an evader catches it (surround=False, n_catch=1) on a small map: random moves catch
+# evaders within a few steps, so a count of caught evaders stuck at 0 cannot pass the tests.
+CATCHY_PURSUIT: dict[str, Any] = {"x_size": 8, "y_size": 8, "surround": False, "n_catch": 1, "n_evaders": 10}
+
+
 def raw_supersuit(n_envs: int = 1, num_cpus: int = 0, base_class: str = "stable_baselines3", max_cycles: int = 10) -> Any:
     """SuperSuit's own pipeline for pistonball_5 with the same preprocessing as ``make_vec_env``."""
     env = pistonball_v6.parallel_env(n_pistons=5, max_cycles=max_cycles, continuous=False)

@@ -113,6 +113,55 @@ def test_time_to_target_leaves_out_runs_in_progress_below_it(synthetic_logs: Pat
     assert "| Pistonball 5agents (↓) | MASAC | <= 31 | 1/3 | 50.0 ± 0.0 |" in text
 
 
+# Pursuit runs with the evaders caught per episode, by hand. Each run's mean over the first 2 episodes:
+# clwpo seed 0: steps 15, return 2, caught 2; seed 1: steps 20, return 1, caught 5. At 4: seed 0 only (25, 4, 4).
+# masac seed 0 was logged before the column existed: it counts for the steps and the return only.
+PURSUIT_LOGS = {
+    ("clwpo", 0): "episode,steps,team_return,env_steps,wall_seconds,evaders_caught\n"
+    "1,10,1,60,1.0,1\n2,20,3,180,2.0,3\n3,30,5,360,3.0,5\n4,40,7,600,4.0,7\n",
+    ("clwpo", 1): "episode,steps,team_return,env_steps,wall_seconds,evaders_caught\n"
+    "1,20,0,120,1.0,4\n2,20,2,240,2.0,6\n3,20,4,360,3.0,8\n4,20,4,480,4.0,",  # a cut-off last line: 3 episodes
+    ("masac", 0): "episode,steps,team_return,env_steps,wall_seconds\n1,30,-1,180,1.0\n2,50,-3,480,2.0\n",
+}
+
+
+def test_episode_metrics_section_matches_a_hand_computation(synthetic_logs: Path, tmp_path: Path) -> None:
+    for (algo, seed), text in PURSUIT_LOGS.items():
+        path = folders.run_dir(synthetic_logs, algo, "pursuit", seed)
+        path.mkdir(parents=True)
+        (path / "episodes.csv").write_text(text)
+    episodes = folders.load_episodes(folders.run_dir(synthetic_logs, "clwpo", "pursuit", 1) / "episodes.csv")
+    np.testing.assert_array_equal(episodes.steps, [20, 20, 20])  # the standard columns as before
+    np.testing.assert_array_equal(episodes.extras["evaders_caught"], [4, 6, 8])
+    out = tmp_path / "out"
+    text = make_tables([synthetic_logs], out, marks=[2, 4], reps=50)
+    metrics = pd.read_csv(out / "episode_metrics.csv").set_index(["task", "algo", "mark", "metric"])
+    assert set(metrics.index.get_level_values("task")) == {"pursuit"}  # only the task with metric columns
+
+    def cell(algo: str, mark: int, metric: str) -> tuple:
+        row = metrics.loc[("pursuit", algo, mark, metric)]
+        return row["n_seeds"], row["mean"], row["std"]
+
+    assert cell("clwpo", 2, "steps") == (2, 17.5, 2.5)  # std with ddof=0: |15 - 20| / 2
+    assert cell("clwpo", 2, "team_return") == (2, 1.5, 0.5)
+    assert cell("clwpo", 2, "evaders_caught") == (2, 3.5, 1.5)
+    assert cell("clwpo", 4, "evaders_caught") == (1, 4.0, 0.0)  # seed 1 has 3 full episodes
+    assert metrics.loc[("pursuit", "clwpo", 2, "evaders_caught"), "values"] == "2;5"
+    assert cell("masac", 2, "steps") == (1, 40.0, 0.0)
+    assert cell("masac", 2, "evaders_caught")[0] == 0
+    assert "## Team metrics over the first 2 episodes" in text
+    assert "| Task | Algorithm | Seeds | Steps | Team return | Evaders caught |" in text
+    assert "| Pursuit (↓) | CLWPO | 2 | 17.50 ± 2.50 | 1.50 ± 0.50 | 3.50 ± 1.50 |" in text
+    assert "| Pursuit (↓) | MASAC | 1 | 40.00 ± 0.00 | -2.00 ± 0.00 | - |" in text
+    assert "| Pursuit (↓) | CLWPO | 1 | 25.00 ± 0.00 | 4.00 ± 0.00 | 4.00 ± 0.00 |" in text  # at 4 episodes
+
+    # Tables without any metric column have no such section and no episode_metrics.csv (a stale one is removed).
+    shutil.rmtree(synthetic_logs / "clwpo" / "pursuit")
+    shutil.rmtree(synthetic_logs / "masac" / "pursuit")
+    text = make_tables([synthetic_logs], out, marks=[2], reps=50)
+    assert "Team metrics" not in text and not (out / "episode_metrics.csv").exists()
+
+
 def test_time_to_target_custom_threshold_and_iqm_of_one_value() -> None:
     steps = np.array([60.0] * 10 + [10.0] * 10)
     episodes = folders.Episodes(np.arange(1, 21), steps, -steps, np.cumsum(steps), np.arange(1, 21) * 1.5)

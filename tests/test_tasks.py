@@ -1,4 +1,5 @@
-"""The task registry (``common/tasks.py``): PettingZoo's own envs, without the frame they render and drop."""
+"""The task registry (``common/tasks.py``): PettingZoo's own envs, without the frame they render and drop, and the
+team metrics they report (pursuit's evaders caught)."""
 
 from collections.abc import Callable
 from typing import Any
@@ -8,7 +9,9 @@ import pytest
 from pettingzoo.butterfly import cooperative_pong_v6, pistonball_v6
 from pettingzoo.utils.env import ParallelEnv
 
-from sb3_clwpo.common.tasks import PIXEL_RENDER_MODE, TASKS
+from sb3_clwpo.common.tasks import PIXEL_RENDER_MODE, TASK_EPISODE_METRICS, TASKS
+from sb3_clwpo.common.team_metrics import TEAM_METRICS_KEY
+from tests.env_helpers import CATCHY_PURSUIT
 
 try:
     from pettingzoo.sisl import pursuit_v6 as pursuit
@@ -65,3 +68,27 @@ def test_registry_envs_step_as_pettingzoos_parallel_env(task: str, monkeypatch: 
     n_agents = len(ours[0])
     assert our_calls == n_agents * (steps + 3)
     assert their_calls == our_calls + n_agents * steps
+
+
+def test_pursuit_steps_report_the_evaders_caught() -> None:
+    max_cycles = 5
+    env = TASKS["pursuit"](max_cycles=max_cycles, **CATCHY_PURSUIT)  # seed 0 catches 2, 2, 2, 3, 5 evaders
+    _, reset_infos = env.reset(seed=0)
+    # Not at reset: SuperSuit merges reset infos over the last step's, which would overwrite the episode's count.
+    assert not any(TEAM_METRICS_KEY in info for info in reset_infos.values())
+    rng = np.random.default_rng(0)
+    counts = []
+    for _ in range(max_cycles):
+        *_, infos = env.step({agent: int(rng.integers(env.action_space(agent).n)) for agent in env.agents})
+        caught = int(env.unwrapped.env.evaders_gone.sum())  # type: ignore[attr-defined]
+        assert set(infos) == set(env.possible_agents)
+        for info in infos.values():
+            assert info[TEAM_METRICS_KEY] == {"evaders_caught": caught}
+            assert type(info[TEAM_METRICS_KEY]["evaders_caught"]) is int
+        counts.append(caught)
+    assert counts[-1] > 0 and counts == sorted(counts)  # caught evaders stay caught
+    assert not env.agents  # the episode ended at max_cycles, with the count of its last step above
+    env.reset(seed=0)
+    assert env.unwrapped.env.evaders_gone.sum() == 0  # type: ignore[attr-defined]
+    # The metric the episode logs declare for pursuit is the one its steps report.
+    assert TASK_EPISODE_METRICS == {"pursuit": ("evaders_caught",)}

@@ -9,9 +9,12 @@ import pytest
 import supersuit as ss
 from pettingzoo.butterfly import pistonball_v6
 
+from sb3_clwpo.common.tasks import TASKS
+from sb3_clwpo.common.team_metrics import numeric_team_metrics
 from sb3_clwpo.common.vec_env import MultiAgentLayout, MultiAgentVecEnv
 from tests.conftest import tiny_env
 from tests.env_helpers import (
+    CATCHY_PURSUIT,
     POSSIBLE_AGENTS,
     STAY,
     ToyParallelEnv,
@@ -172,6 +175,43 @@ def test_one_team_episode_info_per_finished_copy(make, task: str, max_cycles: in
     if task == "cooperative_pong":
         assert any(length < max_cycles for _, length in finished)  # a terminated episode was counted too
         assert len({length for _, length in finished}) > 1  # copies are counted separately
+
+
+@pytest.mark.parametrize(("n_envs", "num_cpus"), [(1, 0), (2, 2)])  # in this process; worker processes (compressed infos)
+def test_finished_pursuit_copy_reports_its_evaders_caught(make, n_envs: int, num_cpus: int) -> None:
+    max_cycles = 5
+    env = make("pursuit", n_envs=n_envs, num_cpus=num_cpus, seed=0, max_cycles=max_cycles, **CATCHY_PURSUIT)
+    n_copies, n_agents = env.n_copies, env.n_agents
+    env.reset()
+    actions = fixed_actions(env, 2 * max_cycles)  # two episodes of each copy
+    records: list[list[dict]] = [[] for _ in range(n_copies)]
+    for step_actions in actions:
+        _, _, dones, infos = env.step(step_actions)
+        for copy in np.flatnonzero(dones[::n_agents]):
+            records[copy].append(infos[copy * n_agents]["team_episode"])
+    # The same seeds (copy c: seed + c) and actions on the registry's env, counting its base env's caught evaders at
+    # each episode end: the count of the episode's last step, not carried over from the previous episode.
+    for copy in range(n_copies):
+        plain = TASKS["pursuit"](max_cycles=max_cycles, **CATCHY_PURSUIT)
+        plain.reset(seed=copy)
+        expected = []
+        for step_actions in actions[:, copy * n_agents : (copy + 1) * n_agents]:
+            plain.step(dict(zip(plain.possible_agents, map(int, step_actions), strict=True)))
+            if not plain.agents:
+                expected.append(int(plain.unwrapped.env.evaders_gone.sum()))  # type: ignore[attr-defined]
+                plain.reset()
+        assert [record["evaders_caught"] for record in records[copy]] == expected
+        assert all(set(record) == {"r", "l", "t", "evaders_caught"} for record in records[copy])
+    assert any(record["evaders_caught"] > 0 for copy_records in records for record in copy_records)
+
+
+def test_team_metrics_in_the_episode_record_are_numbers() -> None:
+    info = {"team_metrics": {"caught": np.int64(3), "share": np.float32(0.5), "note": "x", "won": True}}
+    metrics = numeric_team_metrics(info)
+    assert metrics == {"caught": 3, "share": 0.5, "won": 1} and type(metrics["caught"]) is int
+    assert numeric_team_metrics({}) == {}
+    with pytest.raises(ValueError, match="clash"):
+        numeric_team_metrics({"team_metrics": {"r": 1.0}})  # would overwrite the team return
 
 
 # --- 4. seeds across worker processes -----------------------------------------------------------

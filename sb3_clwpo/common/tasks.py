@@ -10,16 +10,25 @@ renders, so every agent's frame was cut from the screen twice per step. ``LastWi
 dropped one; the observations, rewards and ends are the same (``tests/test_tasks.py``), and ``make_vec_env``'s
 pipeline steps 1.29x (pistonball_5) and 1.24x (cooperative pong) as many agents per second
 (``benchmarks/profiling/env_step.py``).
+
+Tasks may report team metrics beside the return: ``TeamMetricsWrapper`` adds them to every agent's info after each
+step (``info["team_metrics"]``), ``MultiAgentVecEnv`` copies the last step's values into the team episode record, and
+``TASK_EPISODE_METRICS`` names the ones the episode logs write as extra ``episodes.csv`` columns (pursuit: the
+evaders caught).
 """
 
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from typing import Any
 
 from pettingzoo.utils.conversions import aec_to_parallel, aec_to_parallel_wrapper
 from pettingzoo.utils.env import AECEnv, ParallelEnv
-from pettingzoo.utils.wrappers import BaseWrapper
+from pettingzoo.utils.wrappers import BaseParallelWrapper, BaseWrapper
+
+from sb3_clwpo.common.team_metrics import TEAM_METRICS_KEY
 
 ParallelEnvFactory = Callable[..., ParallelEnv]
+# A team metric read off the env after a step: e.g. pursuit's count of caught evaders.
+TeamMetric = Callable[[ParallelEnv], float]
 
 # PettingZoo 1.27's butterfly envs only redraw their screen, which is what their observations are cut
 # from, when a render mode is set: with the default render_mode=None every observation after reset is
@@ -57,6 +66,30 @@ def without_dropped_frames(env: ParallelEnv) -> ParallelEnv:
     return env
 
 
+class TeamMetricsWrapper(BaseParallelWrapper):
+    """
+    A ``ParallelEnv`` whose step infos carry team metrics: ``info["team_metrics"] = {name: value}`` for every agent.
+
+    Only ``step`` adds them, never ``reset``: SuperSuit's ``MarkovVectorEnv.step`` resets a finished env at once and
+    merges the reset infos over the step infos, so a reset-time count (0) would overwrite the episode's final one.
+
+    :param env: The PettingZoo ``ParallelEnv``
+    :param metrics: Each metric's name and the function that reads its value off ``env`` after a step
+    """
+
+    def __init__(self, env: ParallelEnv, metrics: Mapping[str, TeamMetric]) -> None:
+        super().__init__(env)
+        self.metrics = dict(metrics)
+
+    def step(self, actions: dict[str, Any]) -> tuple[dict, dict, dict, dict, dict]:
+        obs, rewards, terms, truncs, infos = self.env.step(actions)
+        values = {name: read(self.env) for name, read in self.metrics.items()}
+        # A dict of its own per agent: SuperSuit writes into each agent's info (its terminal observation).
+        agents = dict.fromkeys([*obs, *infos])  # every agent stepped, in the env's order
+        infos = {agent: {**infos.get(agent, {}), TEAM_METRICS_KEY: dict(values)} for agent in agents}
+        return obs, rewards, terms, truncs, infos
+
+
 def _pistonball(n_pistons: int) -> ParallelEnvFactory:
     def factory(continuous: bool = False, **kwargs: Any) -> ParallelEnv:
         from pettingzoo.butterfly import pistonball_v6
@@ -88,7 +121,15 @@ def _pursuit(continuous: bool = False, **kwargs: Any) -> ParallelEnv:
         from pettingzoo.sisl import pursuit_v6 as pursuit
     except ImportError:
         from pettingzoo.sisl import pursuit_v5 as pursuit  # type: ignore[no-redef]
-    return parallel_from_aec(pursuit.env(**kwargs))
+    return TeamMetricsWrapper(parallel_from_aec(pursuit.env(**kwargs)), PURSUIT_METRICS)
+
+
+def _evaders_caught(env: ParallelEnv) -> int:
+    """Evaders caught so far this episode: pursuit's base env marks each caught one in ``evaders_gone``."""
+    return int(env.unwrapped.env.evaders_gone.sum())  # type: ignore[attr-defined]
+
+
+PURSUIT_METRICS: dict[str, TeamMetric] = {"evaders_caught": _evaders_caught}
 
 
 def _no_continuous(task: str, continuous: bool) -> None:
@@ -103,3 +144,6 @@ TASKS: dict[str, ParallelEnvFactory] = {
     "pistonball": _pistonball(20),
     "pursuit": _pursuit,
 }
+
+# The team metrics of each task that the episode logs write as extra columns, after the standard ones, in this order.
+TASK_EPISODE_METRICS: dict[str, tuple[str, ...]] = {"pursuit": tuple(PURSUIT_METRICS)}

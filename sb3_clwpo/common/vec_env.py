@@ -18,6 +18,10 @@ before we could see it. On top of SuperSuit it fixes what silently corrupts an o
   ``seed + p`` and its ``j``-th copy ``seed + p + j``, so workers overlap); here copy ``c`` always
   gets ``seed + c``, whatever ``num_cpus`` is;
 - ``done`` is team-level: all agents of a copy end together, so episode counters can count copies.
+
+An env may report team metrics beside the return (e.g. pursuit's evaders caught; ``common/team_metrics.py``): a
+dict of numbers under ``info["team_metrics"]`` in its step infos. When a copy finishes, the numbers in its first
+agent's info on that last step join the team ``episode`` record (``{"r", "l", "t", **metrics}``).
 """
 
 import time
@@ -31,6 +35,8 @@ from stable_baselines3.common.vec_env import VecEnv
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvObs, VecEnvStepReturn
 from supersuit.vector import ConcatVecEnv, ProcConcatVec
 from supersuit.vector.multiproc_vec import decompress_info
+
+from sb3_clwpo.common.team_metrics import numeric_team_metrics
 
 
 class MultiAgentLayout(NamedTuple):
@@ -156,6 +162,8 @@ class MultiAgentVecEnv(VecEnv):
                 "r": float(self._episode_returns[copy].mean()),
                 "l": int(self._episode_lengths[copy]),
                 "t": round(time.time() - self._t_start, 6),
+                # Team metrics are the team's, so every agent reports the same: the first agent's stand for the copy.
+                **numeric_team_metrics(infos[first]),
             }
             # "episode" is SB3's Monitor key, which an outer VecMonitor overwrites with one agent's own return;
             # "team_episode" is the same record under a key no SB3 wrapper touches, and what this package reads.

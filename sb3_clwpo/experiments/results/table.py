@@ -10,9 +10,12 @@
 - Time-to-target: per run, the first episode ``e >= window`` at which the mean steps of episodes
   ``e-window+1..e`` reach the task's target (``<=`` where fewer steps is better, ``>=`` on cooperative
   pong), and the wall-clock seconds and env steps at that episode.
+- Team metrics, only for tasks whose runs log extra ``episodes.csv`` columns (pursuit: evaders caught): per mark,
+  the mean ± std over seeds of each run's mean steps, team return and metrics over episodes ``1..M``
+  (``sb3_clwpo.experiments.results.episode_metrics``).
 
-Writes ``table.md``, ``table.csv``, ``iqm.csv`` and ``time_to_target.csv``; missing values are ``-``
-in Markdown and empty in CSV.
+Writes ``table.md``, ``table.csv``, ``iqm.csv`` and ``time_to_target.csv``, and ``episode_metrics.csv`` when there
+are team metrics; missing values are ``-`` in Markdown and empty in CSV.
 """
 
 import csv
@@ -24,6 +27,7 @@ from typing import Any
 
 import numpy as np
 
+from sb3_clwpo.experiments.results.episode_metrics import MetricCell, episode_metric_cells, metric_label
 from sb3_clwpo.experiments.results.iqm import iqm_interval
 from sb3_clwpo.experiments.results.paper import (
     DEFAULT_TARGETS,
@@ -38,6 +42,7 @@ from sb3_clwpo.experiments.runs.folders import Episodes, Run, find_runs
 from sb3_clwpo.experiments.runs.registry import ALGOS, label
 
 DEFAULT_MARKS = (1000, 2000)
+EPISODE_METRICS_CSV = "episode_metrics.csv"
 
 
 def _algo_key(algo: str) -> tuple[int, int, str]:
@@ -150,6 +155,11 @@ def _write_csv(path: Path, header: Sequence[str], rows: Iterable[Sequence[Any]])
             writer.writerow(["" if value is None else round(value, 6) if isinstance(value, float) else value for value in row])
 
 
+def _seed_values(seeds: Sequence[int], values: Sequence[float]) -> tuple[str, str]:
+    """The ``seeds`` and ``values`` cells of a CSV row: each seed and its value, ``;``-separated."""
+    return ";".join(map(str, seeds)), ";".join(f"{value:.6g}" for value in values)
+
+
 def _markdown_table(header: Sequence[str], rows: Iterable[Sequence[str]]) -> list[str]:
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     return lines + ["| " + " | ".join(row) + " |" for row in rows]
@@ -175,8 +185,7 @@ def _table1_section(cells: Sequence[Cell], marks: Sequence[int], out: Path) -> l
             c.mean,
             c.std,
             *(c.paper or (None, None)),
-            ";".join(map(str, c.seeds)),
-            ";".join(f"{value:.6g}" for value in c.values),
+            *_seed_values(c.seeds, c.values),
         ]
         for c in cells
     ]
@@ -240,6 +249,40 @@ def _target_section(data: Mapping[Run, Episodes], targets: Mapping[str, float], 
     return [*md, *_markdown_table(header, rows), ""]
 
 
+def _episode_metrics_section(cells: Sequence[MetricCell], marks: Sequence[int], out: Path) -> list[str]:
+    """The team metrics' Markdown (a table per mark and task) and ``episode_metrics.csv`` (a row per cell)."""
+    if not cells:
+        # No task with team metrics: no section, and no episode_metrics.csv left from an earlier table in ``out``
+        # to pass for this one's.
+        (out / EPISODE_METRICS_CSV).unlink(missing_ok=True)
+        return []
+    header = ["task", "algo", "mark", "metric", "n_seeds", "mean", "std", "seeds", "values"]
+    rows_csv = [
+        [c.task, c.algo, c.mark, c.metric, len(c.values), c.mean, c.std, *_seed_values(c.seeds, c.values)] for c in cells
+    ]
+    _write_csv(out / EPISODE_METRICS_CSV, header, rows_csv)
+    md = ["Team metrics beside the steps: each run's mean over the first M episodes, mean ± std over seeds (ddof=0).", ""]
+    for mark in marks:
+        md += [f"## Team metrics over the first {_mark_name(mark)} episodes", ""]
+        # One table per task: tasks may log different metrics. dict.fromkeys keeps the cells' order.
+        for task in dict.fromkeys(c.task for c in cells if c.mark == mark):
+            by_algo: dict[str, list[MetricCell]] = defaultdict(list)
+            for c in cells:
+                if (c.task, c.mark) == (task, mark):
+                    by_algo[c.algo].append(c)
+            metrics = [c.metric for c in next(iter(by_algo.values()))]
+            rows = []
+            for algo, row_cells in by_algo.items():
+                n_seeds = len(row_cells[0].values)  # the steps' seeds; a metric with fewer says so
+                values = [
+                    _fmt(c.mean, c.std) + (f" ({len(c.values)} seeds)" if 0 < len(c.values) != n_seeds else "")
+                    for c in row_cells
+                ]
+                rows.append([task_label(task), label(algo), str(n_seeds), *values])
+            md += [*_markdown_table(["Task", "Algorithm", "Seeds", *map(metric_label, metrics)], rows), ""]
+    return md
+
+
 def make_tables(
     log_folders: Sequence[str | Path],
     out: str | Path = "benchmarks/results",
@@ -277,6 +320,7 @@ def make_tables(
     md += _table1_section(cells, marks, out)
     md += _iqm_section(cells, reps, out)
     md += _target_section(data, {**DEFAULT_TARGETS, **(targets or {})}, window, out)
+    md += _episode_metrics_section(episode_metric_cells(data, marks, _algo_key), marks, out)
     text = "\n".join(md)
     (out / "table.md").write_text(text)
     return text

@@ -5,7 +5,8 @@ One run is ``<log-folder>/<algo>/<task>/seed_<seed>/`` with:
 
 - ``config.yml``: the final hyperparameters, with algorithm, task, seed and episodes;
 - ``command.txt``: the command that reproduces the run;
-- ``episodes.csv``: one row per training team episode (``episode, steps, team_return, env_steps, wall_seconds``);
+- ``episodes.csv``: one row per training team episode (``episode, steps, team_return, env_steps, wall_seconds``, then
+  the task's team metrics, e.g. pursuit's ``evaders_caught``: ``common/tasks.py``'s ``TASK_EPISODE_METRICS``);
 - ``evaluations.npz``: deterministic team evaluations on a separate env (SB3's ``EvalCallback`` format);
 - ``model.zip``: the final model;
 - ``tb/``: SB3's logger output (tensorboard events and ``progress.csv``);
@@ -20,6 +21,7 @@ import warnings
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
+from types import MappingProxyType
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -62,31 +64,42 @@ def is_finished(path: str | Path) -> bool:
 
 
 class Episodes(NamedTuple):
-    """The columns of an ``episodes.csv``, one entry per team episode."""
+    """
+    The columns of an ``episodes.csv``, one entry per team episode: the standard ones, and in ``extras`` the task's
+    team metric columns after them (pursuit: ``evaders_caught``), by name in file order (empty for other tasks).
+    """
 
     episode: np.ndarray
     steps: np.ndarray
     team_return: np.ndarray
     env_steps: np.ndarray
     wall_seconds: np.ndarray
+    # A read-only empty default: a shared mutable {} would let one Episodes' change show in every other one.
+    extras: Mapping[str, np.ndarray] = MappingProxyType({})
+
+
+# The columns every episodes.csv has (the common.callbacks.EPISODE_LOG_FIELDS that the loggers write).
+EPISODE_COLUMNS: tuple[str, ...] = tuple(name for name in Episodes._fields if name != "extras")
 
 
 def load_episodes(path: str | Path) -> Episodes:
     """
-    Read an ``episodes.csv`` (columns by header name). A run cut off while writing can leave a partial
-    last line; rows without every column are skipped.
+    Read an ``episodes.csv`` (columns by header name; any beyond the standard ones go to ``Episodes.extras``). A run
+    cut off while writing can leave a partial last line; rows without every column are skipped.
     """
     with open(path, newline="") as file:
         reader = csv.reader(file)
         header = next(reader, None)
         if header is None:
             raise ValueError(f"{path} is empty (no header).")
-        missing = [name for name in Episodes._fields if name not in header]
+        missing = [name for name in EPISODE_COLUMNS if name not in header]
         if missing:
             raise ValueError(f"{path} lacks the columns {missing} (header: {header}).")
         rows = [row for row in reader if len(row) == len(header) and all(row)]
     data = np.array(rows, dtype=np.float64).reshape(len(rows), len(header))
-    return Episodes(*(data[:, header.index(name)] for name in Episodes._fields))
+    extras = {name: data[:, index] for index, name in enumerate(header) if name not in EPISODE_COLUMNS}
+    standard = {name: data[:, header.index(name)] for name in EPISODE_COLUMNS}
+    return Episodes(**standard, extras=MappingProxyType(extras))
 
 
 @dataclass(frozen=True)

@@ -15,11 +15,11 @@ Three pieces are added, and nothing else changes:
 - ``SeededSuperSuitVecEnv``: SuperSuit's SB3 wrapper has no ``seed`` (``PPO(seed=...)`` raises
   ``AttributeError``) and resets without one; this wrapper passes the seed to the next reset;
 - ``SharedPolicyEpisodeLogger``: ``VecMonitor`` reports one episode per agent, so this callback rebuilds
-  team episodes from the step's ``rewards`` and ``dones`` and writes the CSV of ``TeamEpisodeLogger``.
+  team episodes from the step's ``rewards`` and ``dones`` and writes the CSV of ``TeamEpisodeLogger`` (with the
+  task's team metrics, read from the finished copy's first agent's info).
 """
 
-import csv
-import os
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -28,8 +28,9 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper, VecMonitor
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvObs, VecEnvStepReturn
 
-from sb3_clwpo.common.callbacks import EPISODE_LOG_FIELDS, TrainingClock
+from sb3_clwpo.common.callbacks import EpisodeLog, TrainingClock
 from sb3_clwpo.common.tasks import TASKS, without_dropped_frames
+from sb3_clwpo.common.team_metrics import numeric_team_metrics
 
 
 class SeededSuperSuitVecEnv(VecEnvWrapper):
@@ -127,15 +128,25 @@ class SharedPolicyEpisodeLogger(BaseCallback):
     It reads the step's ``rewards`` and ``dones`` from the algorithm's locals (before SB3 adds the
     bootstrap value of truncated episodes to ``rewards``) and sums them per flat index
     ``copy * n_agents + agent``. SuperSuit ends and resets all agents of a copy together, so a copy's
-    episode ends when its agents are done.
+    episode ends when its agents are done. The ``extra_fields`` team metrics come from the step's ``infos``: the
+    env's ``info["team_metrics"]`` of the finished copy's first agent on its done step (SuperSuit merges only reset
+    infos over it, which carry no metrics).
 
     :param path: CSV file to write (its folder is created)
     :param n_agents: Agents per copy
     :param max_episodes: Stop training after this many team episodes (None: never)
     :param verbose: Verbosity
+    :param extra_fields: Team metrics to write as extra columns (``TASK_EPISODE_METRICS[task]``); a missing one is NaN
     """
 
-    def __init__(self, path: str, n_agents: int, max_episodes: int | None = None, verbose: int = 0) -> None:
+    def __init__(
+        self,
+        path: str,
+        n_agents: int,
+        max_episodes: int | None = None,
+        verbose: int = 0,
+        extra_fields: Sequence[str] = (),
+    ) -> None:
         super().__init__(verbose)
         if max_episodes is not None and max_episodes < 1:
             raise ValueError(f"max_episodes must be >= 1 or None, got {max_episodes}.")
@@ -145,8 +156,7 @@ class SharedPolicyEpisodeLogger(BaseCallback):
         self.n_episodes = 0
         self._returns = np.zeros((0, n_agents))
         self._lengths = np.zeros(0, dtype=np.int64)
-        self._file: Any = None
-        self._writer: Any = None
+        self.log = EpisodeLog(path, extra_fields)
         self.clock = TrainingClock()
 
     def _init_callback(self) -> None:
@@ -157,13 +167,15 @@ class SharedPolicyEpisodeLogger(BaseCallback):
         self._lengths = np.zeros(n_envs // self.n_agents, dtype=np.int64)
 
     def _on_training_start(self) -> None:
-        os.makedirs(os.path.dirname(os.path.abspath(self.path)), exist_ok=True)
-        new_file = not os.path.exists(self.path) or os.path.getsize(self.path) == 0
-        self._file = open(self.path, "a", newline="")  # noqa: SIM115 - kept open until training ends
-        self._writer = csv.writer(self._file)
-        if new_file:
-            self._writer.writerow(EPISODE_LOG_FIELDS)
+        self.log.open()  # closed when training ends
         self.clock.start()
+
+    def _team_metrics(self, copy: int | np.integer) -> dict[str, float | int]:
+        """The team metrics of a copy that just finished, from its first agent's info (none without ``infos``)."""
+        if not self.log.extra_fields:
+            return {}  # no extra columns: the infos are not read (and need not be in the locals)
+        infos = self.locals.get("infos")
+        return numeric_team_metrics(infos[copy * self.n_agents]) if infos else {}
 
     def _on_step(self) -> bool:
         n_copies = len(self._lengths)
@@ -174,18 +186,15 @@ class SharedPolicyEpisodeLogger(BaseCallback):
             # Copies that finish with the last wanted episode are not logged past max_episodes.
             if self.max_episodes is None or self.n_episodes < self.max_episodes:
                 self.n_episodes += 1
-                wall = self.clock.elapsed_seconds
                 team_return = float(self._returns[copy].mean())
-                self._writer.writerow(
-                    [self.n_episodes, int(self._lengths[copy]), f"{team_return:.6g}", self.num_timesteps, f"{wall:.2f}"]
+                wall = self.clock.elapsed_seconds
+                self.log.write(
+                    self.n_episodes, self._lengths[copy], team_return, self.num_timesteps, wall, self._team_metrics(copy)
                 )
-                self._file.flush()
             self._returns[copy] = 0.0
             self._lengths[copy] = 0
         return self.max_episodes is None or self.n_episodes < self.max_episodes
 
     def _on_training_end(self) -> None:
-        if self._file is not None:
-            self._file.close()
-            self._file = None
+        self.log.close()
         self.clock.stop()  # a later learn() continues the wall-clock column

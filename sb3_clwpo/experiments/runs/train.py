@@ -37,7 +37,7 @@ import sb3_clwpo
 from sb3_clwpo.common.callbacks import StopTrainingOnTeamEpisodes, TeamEpisodeLogger
 from sb3_clwpo.common.env_util import make_vec_env
 from sb3_clwpo.common.evaluation import TeamEvalCallback, evaluate_team_policy
-from sb3_clwpo.common.tasks import TASKS
+from sb3_clwpo.common.tasks import TASK_EPISODE_METRICS, TASKS
 from sb3_clwpo.experiments.runs import checkpoint, folders
 from sb3_clwpo.experiments.runs.config import parse_overrides, resolve_hyperparams, split_hyperparams
 from sb3_clwpo.experiments.runs.parameter_sharing import SharedPolicyEpisodeLogger, make_parameter_sharing_env
@@ -233,6 +233,8 @@ def train(
 
     eval_env_kwargs = {key: value for key, value in env_kwargs.items() if key not in ("n_envs", "num_cpus")}
     csv_path = str(path / folders.EPISODES)
+    # The task's team metrics (pursuit: evaders caught) as extra episodes.csv columns, after the standard five.
+    metric_fields = TASK_EPISODE_METRICS.get(task, ())
     env: VecEnv | None = None
     eval_env: VecEnv | None = None
     try:
@@ -243,12 +245,12 @@ def train(
         if spec.parameter_sharing:
             with refused_settings(algo, task):
                 env, n_agents = make_parameter_sharing_env(task, seed=run_seed, **env_kwargs)
-            counter = SharedPolicyEpisodeLogger(csv_path, n_agents, max_episodes=episodes)
+            counter = SharedPolicyEpisodeLogger(csv_path, n_agents, max_episodes=episodes, extra_fields=metric_fields)
             callbacks = [counter]
         else:
             with refused_settings(algo, task):
                 env = make_vec_env(task, seed=run_seed, **env_kwargs)
-            counter = TeamEpisodeLogger(csv_path, max_episodes=episodes)
+            counter = TeamEpisodeLogger(csv_path, max_episodes=episodes, extra_fields=metric_fields)
             stop = StopTrainingOnTeamEpisodes(episodes)
             callbacks = [counter, stop]
         if state is None:
