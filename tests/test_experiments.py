@@ -11,19 +11,25 @@ from types import SimpleNamespace
 import numpy as np
 import pandas as pd
 import pytest
+import torch as th
 import yaml
+from gymnasium import spaces
+from stable_baselines3 import PPO
 
 from sb3_clwpo import CLWPO, make_vec_env
 from sb3_clwpo.common.callbacks import EPISODE_LOG_FIELDS
+from sb3_clwpo.common.evaluation import evaluate_team_policy
+from sb3_clwpo.common.tasks import TASK_EPISODE_METRICS, TASKS
 from sb3_clwpo.experiments.runs import checkpoint, folders
 from sb3_clwpo.experiments.runs import train as train_module
 from sb3_clwpo.experiments.runs.config import parse_overrides, resolve_hyperparams, split_hyperparams
 from sb3_clwpo.experiments.runs.jobs import Job, JobResult
 from sb3_clwpo.experiments.runs.local_backend import LocalBackend
-from sb3_clwpo.experiments.runs.parameter_sharing import SharedPolicyEpisodeLogger
+from sb3_clwpo.experiments.runs.parameter_sharing import SharedPolicyEpisodeLogger, make_parameter_sharing_env
 from sb3_clwpo.experiments.runs.sweep import load_sweep, run_sweep
 from sb3_clwpo.experiments.runs.train import train
 from tests.conftest import TINY_TRAIN
+from tests.env_helpers import CATCHY_PURSUIT, ToyParallelEnv, fixed_actions
 
 TINY = TINY_TRAIN
 
@@ -156,6 +162,113 @@ def test_shared_policy_logger_builds_team_episodes_from_rewards_and_dones(tmp_pa
     assert list(rows["env_steps"]) == [8, 12]
 
 
+# --- the parameter-sharing reference's env (SB3 PPO on SuperSuit's pipeline) ------------------------------
+
+# 5-step pursuit episodes on a map where random moves catch evaders (tests/env_helpers.py).
+SMALL_PURSUIT = {"max_cycles": 5, **CATCHY_PURSUIT}
+
+
+@pytest.mark.parametrize(
+    ("task", "kwargs", "shape", "dtype", "channels_last"),
+    [
+        # Gray 36x36 frames, 2 stacked, channels last: SB3 transposes images for CnnPolicy itself.
+        ("pistonball_5", {"image_size": 36, "max_cycles": 5}, (36, 36, 2), np.uint8, True),
+        # Pursuit's grid is no image: not gray, not resized; 2 stacked 7x7x3 views, channels first as make_vec_env's.
+        ("pursuit", SMALL_PURSUIT, (6, 7, 7), np.float32, False),
+    ],
+)
+def test_parameter_sharing_env_observes_what_make_vec_env_does(
+    task: str, kwargs: dict, shape: tuple, dtype: type, channels_last: bool
+) -> None:
+    """The same frames, ends and team metrics as the evaluation env (a ``MultiAgentVecEnv``), over a reset."""
+    env, n_agents = make_parameter_sharing_env(task, n_envs=2, seed=0, frame_stack=2, **kwargs)
+    reference = make_vec_env(task, n_envs=2, seed=0, frame_stack=2, **kwargs)
+    assert n_agents == reference.n_agents and env.num_envs == reference.num_envs
+    assert (env.observation_space.shape, env.observation_space.dtype) == (shape, dtype)
+
+    def as_reference(obs: np.ndarray) -> np.ndarray:
+        return np.moveaxis(obs, -1, -3) if channels_last else obs
+
+    np.testing.assert_array_equal(as_reference(env.reset()), reference.reset())
+    caught = []
+    for actions in fixed_actions(reference, 7):  # past the episode end of max_cycles 5, where SuperSuit resets
+        obs, _, dones, infos = env.step(actions)
+        expected_obs, _, expected_dones, expected_infos = reference.step(actions)
+        np.testing.assert_array_equal(as_reference(obs), expected_obs)
+        np.testing.assert_array_equal(dones, expected_dones)
+        for index in np.flatnonzero(dones):
+            terminal = as_reference(infos[index]["terminal_observation"])
+            np.testing.assert_array_equal(terminal, expected_infos[index]["terminal_observation"])
+        for copy in np.flatnonzero(dones[::n_agents]):
+            # What SharedPolicyEpisodeLogger reads on the done step: the episode's final count, not the reset's.
+            metrics = infos[copy * n_agents].get("team_metrics", {})
+            record = expected_infos[copy * n_agents]["team_episode"]
+            assert {name: metrics[name] for name in TASK_EPISODE_METRICS.get(task, ())} == {
+                name: record[name] for name in TASK_EPISODE_METRICS.get(task, ())
+            }
+            caught += [metrics.get("evaders_caught", 0)]
+    assert len(caught) == 2  # each copy ended once
+    if task == "pursuit":
+        assert max(caught) > 0
+    env.close()
+    reference.close()
+
+
+def test_ppo_mlp_policy_learns_on_pursuit_and_takes_the_evaluation_frames() -> None:
+    env, _ = make_parameter_sharing_env("pursuit", seed=0, frame_stack=2, **SMALL_PURSUIT)
+    model = PPO("MlpPolicy", env, n_steps=16, batch_size=16, n_epochs=1, policy_kwargs={"net_arch": [32]}, seed=0)
+    before = [parameter.detach().clone() for parameter in model.policy.parameters()]
+    model.learn(2 * 16 * env.num_envs)  # two rollouts and updates
+    assert model.num_timesteps == 2 * 16 * env.num_envs
+    assert any(not th.equal(old, new) for old, new in zip(before, model.policy.parameters(), strict=True))
+    # TeamEvalCallback evaluates it on make_vec_env's env: SB3 refuses observations of another layout.
+    eval_env = make_vec_env("pursuit", seed=1, frame_stack=2, **SMALL_PURSUIT)
+    _, lengths = evaluate_team_policy(model, eval_env, n_eval_episodes=1)
+    assert lengths.tolist() == [5]
+    env.close()
+    eval_env.close()
+
+
+def test_parameter_sharing_env_refuses_what_neither_pipeline_takes(monkeypatch: pytest.MonkeyPatch) -> None:
+    with pytest.raises(ValueError, match=r"image_size=16: .* 36x36 SB3's CnnPolicy needs; pass image_size >= 36"):
+        make_parameter_sharing_env("pistonball_5", image_size=16, max_cycles=5)
+
+    def dict_toy() -> ToyParallelEnv:
+        env = ToyParallelEnv()
+        env._obs_spaces = {agent: spaces.Dict({"grid": space}) for agent, space in env._obs_spaces.items()}
+        return env
+
+    monkeypatch.setitem(TASKS, "dict_toy", dict_toy)
+    with pytest.raises(ValueError, match=r"'dict_toy' has Dict.*use policy: MlpPolicy in hyperparams/ppo.yml"):
+        make_parameter_sharing_env("dict_toy")
+    # A flat vector is taken, stacked as make_vec_env stacks it (no channel axis to move).
+    monkeypatch.setitem(TASKS, "vector_toy", ToyParallelEnv)
+    env, _ = make_parameter_sharing_env("vector_toy", frame_stack=2)
+    reference = make_vec_env(ToyParallelEnv, frame_stack=2)
+    assert env.observation_space == reference.observation_space and env.observation_space.shape == (4,)
+    env.close()
+    reference.close()
+
+
+def test_ppo_trains_on_pursuit_and_logs_the_evaders_caught(tmp_path: Path) -> None:
+    assert resolve_hyperparams("ppo", "pursuit")["policy"] == "MlpPolicy"
+    assert resolve_hyperparams("ppo", "pursuit")["env"]["max_cycles"] == 500
+    # MlpPolicy's flatten extractor takes no features_dim; the tiny map catches evaders within 5 steps.
+    tiny = {**TINY["ppo"], "policy_kwargs": {"net_arch": [32]}, "max_cycles": 5}
+    tiny |= {f"env.{key}": value for key, value in CATCHY_PURSUIT.items()}
+    path = train("ppo", "pursuit", seed=0, episodes=4, hyperparams=as_overrides(tiny), log_folder=tmp_path)
+    assert folders.is_finished(path) and (path / "evaluations.npz").exists()
+    assert yaml.safe_load((path / "config.yml").read_text())["hyperparams"]["policy"] == "MlpPolicy"
+    episodes = pd.read_csv(path / "episodes.csv")
+    assert tuple(episodes.columns) == (*EPISODE_LOG_FIELDS, "evaders_caught")
+    assert list(episodes["episode"]) == [1, 2, 3, 4] and (episodes["steps"] == 5).all()
+    caught = episodes["evaders_caught"]
+    assert pd.api.types.is_integer_dtype(caught) and caught.between(0, CATCHY_PURSUIT["n_evaders"]).all()
+    assert caught.max() > 0
+    # More than one rollout of 16 steps: PPO updated the policy before the run ended.
+    assert episodes["env_steps"].iloc[-1] > 16 * 6
+
+
 # --- sweep ----------------------------------------------------------------------------------------------
 
 
@@ -181,20 +294,21 @@ def test_shipped_protocols() -> None:
     assert {job.task for job in ablations} == {"pistonball_6"} and {job.episodes for job in ablations} == {300}
     assert len(ablations) == 8 * 2
     cpu = load_sweep("cpu")
-    assert len(cpu) == 3 * 2 * 5 and {job.episodes for job in cpu} == {1000}
-    assert {job.algo for job in cpu} == {"clwpo", "masac", "ppo", "mappo", "mamba"} and {job.task for job in cpu} == {
-        "pistonball_5",
-        "cooperative_pong",
-    }
+    assert len(cpu) == 3 * 4 * 5 and {job.algo for job in cpu} == {"clwpo", "masac", "ppo", "mappo", "mamba"}
+    # The paper's four tasks; pursuit's 500-step episodes stop at 100, the others at the first Table 1 mark.
+    episodes = {job.task: job.episodes for job in cpu}
+    assert episodes == {"pistonball_5": 1000, "cooperative_pong": 1000, "pistonball_6": 1000, "pursuit": 100}
+    assert len({(job.algo, job.task) for job in cpu}) == 4 * 5  # every algorithm on every task
     assert [job.seed for job in cpu] == sorted(job.seed for job in cpu)  # seed by seed
     # MAMBA runs at the protocol's CPU sizes, the others at their yml settings.
     cpu_mamba = {"batch_size": 8, "seq_len": 20, "imagination_batch_size": 64, "train_freq": [2, "episode"]}
     assert all(job.hyperparams == (cpu_mamba if job.algo == "mamba" else {}) for job in cpu)
-    # The timing pilot is the cpu protocol's seed 0 at 300 episodes.
+    # The timing pilot is the cpu protocol's seed 0 on its first two tasks, at 300 episodes.
+    piloted = [job for job in cpu if job.seed == 0 and job.task in ("pistonball_5", "cooperative_pong")]
     pilot = load_sweep("cpu_pilot")
-    assert [(job.algo, job.task, job.seed) for job in pilot] == [(job.algo, job.task, job.seed) for job in cpu[:10]]
+    assert [(job.algo, job.task, job.seed) for job in pilot] == [(job.algo, job.task, job.seed) for job in piloted]
     assert {job.episodes for job in pilot} == {300}
-    assert [job.hyperparams for job in pilot] == [job.hyperparams for job in cpu[:10]]
+    assert [job.hyperparams for job in pilot] == [job.hyperparams for job in piloted]
 
 
 class Cut(Exception):

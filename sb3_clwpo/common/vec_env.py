@@ -50,7 +50,7 @@ class MultiAgentLayout(NamedTuple):
     action_space: spaces.Space
 
 
-def _channel_first(space: spaces.Box) -> spaces.Box:
+def channel_first_space(space: spaces.Box) -> spaces.Box:
     """(H, W) -> (1, H, W); (H, W, C) -> (C, H, W): the layout torch convolutions expect."""
     low, high = np.asarray(space.low), np.asarray(space.high)
     if low.ndim == 2:
@@ -87,7 +87,7 @@ class MultiAgentVecEnv(VecEnv):
         self.task = task
         self.max_episode_steps = max_episode_steps
         self.render_mode = getattr(venv, "render_mode", None)
-        obs_space = _channel_first(venv.observation_space)
+        obs_space = channel_first_space(venv.observation_space)
         super().__init__(venv.num_envs, obs_space, venv.action_space)
         self._episode_returns = np.zeros((self.n_copies, n_agents), dtype=np.float64)
         self._episode_lengths = np.zeros(self.n_copies, dtype=np.int64)

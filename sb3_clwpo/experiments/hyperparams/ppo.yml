@@ -1,8 +1,9 @@
-# SB3 PPO with parameter sharing (one CnnPolicy over all agents, SuperSuit's pipeline): the outside
-# reference. `env` goes to the SuperSuit pipeline (same image pipeline as the package's algorithms),
+# SB3 PPO with parameter sharing (one policy over all agents, SuperSuit's pipeline): the outside
+# reference. `env` goes to the SuperSuit pipeline (same observations as the package's algorithms get),
 # `eval` to TeamEvalCallback, every other key to stable_baselines3.PPO(...).
 # Algorithm settings: the RL Baselines3 Zoo's Atari PPO (also used by benchmarks/throughput.py for
-# n_steps, batch_size, n_epochs and learning_rate). Image tasks only: pursuit's 7x7x3 grid is not an image.
+# n_steps, batch_size, n_epochs and learning_rate). CnnPolicy on the pixel tasks; pursuit's grid takes
+# MlpPolicy (image_size and grayscale apply to pixel frames only).
 default:
   policy: CnnPolicy
   n_steps: 128
@@ -32,3 +33,8 @@ pistonball:
 cooperative_pong:
   env:
     max_cycles: 900
+# The 7x7x3 grid is not an image (SB3's CnnPolicy needs 36x36 frames): MlpPolicy, on the flattened stack.
+pursuit:
+  policy: MlpPolicy
+  env:
+    max_cycles: 500

@@ -7,13 +7,20 @@ The env is the one SB3 users build for PettingZoo: ``color_reduction_v0`` / ``re
 ``MultiAgentVecEnv``, and the observations are the same frames as ``make_vec_env``'s with the same
 settings, so ``TeamEvalCallback`` can evaluate the model on a ``MultiAgentVecEnv``.
 
-Three pieces are added, and nothing else changes:
+Pixel tasks (pistonball*, cooperative_pong) go to SB3's ``CnnPolicy``, which transposes the frames to channels-first
+itself (``VecTransposeImage``). Other ``Box`` observations (pursuit's 7x7x3 grid) are no image: as in
+``make_vec_env``, they are neither reduced to gray nor resized (only cast to float32), the frames are stacked on the
+last axis all the same, and SB3's ``MlpPolicy`` flattens them (``policy: MlpPolicy`` in ``hyperparams/ppo.yml``).
+
+Four pieces are added, and nothing else changes:
 
 - ``without_dropped_frames``: SuperSuit runs its observation wrappers through PettingZoo's ``aec_to_parallel``,
   which computed each agent's frame twice per step and dropped one; the frames are the same, at make_vec_env's
   speed (``common/tasks.py``);
 - ``SeededSuperSuitVecEnv``: SuperSuit's SB3 wrapper has no ``seed`` (``PPO(seed=...)`` raises
   ``AttributeError``) and resets without one; this wrapper passes the seed to the next reset;
+- ``VecChannelFirst``: SB3 transposes images only; this wrapper gives non-image grids the channels-first layout
+  of ``MultiAgentVecEnv`` (the evaluation env), which a policy trained on another layout would refuse;
 - ``SharedPolicyEpisodeLogger``: ``VecMonitor`` reports one episode per agent, so this callback rebuilds
   team episodes from the step's ``rewards`` and ``dones`` and writes the CSV of ``TeamEpisodeLogger`` (with the
   task's team metrics, read from the finished copy's first agent's info).
@@ -24,13 +31,20 @@ from typing import Any
 
 import numpy as np
 import supersuit as ss
+from gymnasium import spaces
+from pettingzoo.utils.env import ParallelEnv
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper, VecMonitor
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvObs, VecEnvStepReturn
 
 from sb3_clwpo.common.callbacks import EpisodeLog, TrainingClock
+from sb3_clwpo.common.env_checker import is_image_space
 from sb3_clwpo.common.tasks import TASKS, without_dropped_frames
 from sb3_clwpo.common.team_metrics import numeric_team_metrics
+from sb3_clwpo.common.vec_env import channel_first_space
+
+# The smallest frame SB3's CnnPolicy (NatureCNN: 8x8 stride 4, 4x4 stride 2, 3x3 convolutions) leaves a pixel of.
+MIN_CNN_FRAME = 36
 
 
 class SeededSuperSuitVecEnv(VecEnvWrapper):
@@ -70,6 +84,74 @@ class SeededSuperSuitVecEnv(VecEnvWrapper):
         return self.venv.get_attr(attr_name, indices)
 
 
+class VecChannelFirst(VecEnvWrapper):
+    """
+    ``(H, W, C)`` observations of a non-image grid as ``(C, H, W)``, the layout ``MultiAgentVecEnv`` gives them in
+    (``common/vec_env.py``), so that the model evaluates on ``TeamEvalCallback``'s env: SB3 only transposes images,
+    and a flattened grid in the other layout has the same cells in another order. The ``terminal_observation`` of the
+    infos is transposed too (PPO bootstraps truncated episodes from it).
+
+    :param venv: A vec env with 3-d ``Box`` observations, channels last
+    """
+
+    def __init__(self, venv: VecEnv) -> None:
+        space = venv.observation_space
+        if not (isinstance(space, spaces.Box) and len(space.shape) == 3):
+            raise ValueError(f"VecChannelFirst needs 3-d Box observations (H, W, C), got {space}.")
+        # The same space MultiAgentVecEnv builds, so that SB3's check of the evaluation env's space passes.
+        super().__init__(venv, observation_space=channel_first_space(space))
+
+    @staticmethod
+    def _transpose(obs: VecEnvObs) -> np.ndarray:
+        # Counted from the end: the (n_envs, H, W, C) batches and a single (H, W, C) terminal observation alike.
+        assert isinstance(obs, np.ndarray)
+        return np.ascontiguousarray(np.moveaxis(obs, -1, -3))
+
+    def reset(self) -> VecEnvObs:
+        return self._transpose(self.venv.reset())
+
+    def step_wait(self) -> VecEnvStepReturn:
+        obs, rewards, dones, infos = self.venv.step_wait()
+        for info in infos:
+            if "terminal_observation" in info:
+                info["terminal_observation"] = self._transpose(info["terminal_observation"])
+        return self._transpose(obs), rewards, dones, infos
+
+
+def _preprocess(env: ParallelEnv, task: str, image_size: int, grayscale: bool, frame_stack: int) -> ParallelEnv:
+    """SuperSuit's observation wrappers for ``make_parameter_sharing_env`` (its argument checks included)."""
+    space = env.observation_space(env.possible_agents[0])
+    if is_image_space(space):
+        if image_size < MIN_CNN_FRAME:
+            raise ValueError(
+                f"image_size={image_size}: the frames of task {task!r} would be {image_size}x{image_size}, smaller than the "
+                f"{MIN_CNN_FRAME}x{MIN_CNN_FRAME} SB3's CnnPolicy needs; pass image_size >= {MIN_CNN_FRAME} "
+                "(env: image_size in hyperparams/ppo.yml)."
+            )
+        if grayscale and space.shape[-1] == 3:
+            env = ss.color_reduction_v0(env, "full")
+        env = ss.resize_v1(env, image_size, image_size)
+        env = ss.dtype_v0(env, np.uint8)
+    elif isinstance(space, spaces.Box):
+        # Not an image (pursuit's grid): kept at its size and colours, in float32, as make_vec_env keeps it.
+        if space.dtype != np.float32:
+            env = ss.dtype_v0(env, np.float32)
+    else:
+        raise ValueError(
+            f"Task {task!r} has {space} observations, which the parameter-sharing reference cannot feed to one SB3 "
+            "policy: it takes Box observations, pixel frames for CnnPolicy or grids and vectors for MlpPolicy. Make "
+            "the task's factory return Box observations (e.g. gymnasium.spaces.flatten) and use policy: MlpPolicy "
+            "in hyperparams/ppo.yml."
+        )
+    # The same frames as SuperSuit's converter gives, computed once per step instead of twice (as make_vec_env's
+    # pipeline does), so that env speed does not tilt wall-clock comparisons with the package's algorithms.
+    env = without_dropped_frames(env)
+    # Gray frames are (H, W); SB3's CnnPolicy needs a channel axis, which a 1-frame stack adds.
+    if frame_stack > 1 or len(env.observation_space(env.possible_agents[0]).shape) == 2:
+        env = ss.frame_stack_v1(env, frame_stack)
+    return env
+
+
 def make_parameter_sharing_env(
     task: str,
     n_envs: int = 1,
@@ -80,43 +162,38 @@ def make_parameter_sharing_env(
     **env_kwargs: Any,
 ) -> tuple[VecEnv, int]:
     """
-    ``n_envs`` copies of an image task on SuperSuit's parameter-sharing pipeline (see the module docstring).
+    ``n_envs`` copies of a task on SuperSuit's parameter-sharing pipeline (see the module docstring).
 
-    :param task: A task name of ``sb3_clwpo.common.tasks.TASKS`` with image observations
+    :param task: A task name of ``sb3_clwpo.common.tasks.TASKS``
     :param n_envs: Number of copies of the multi-agent env
     :param seed: Seed of the first reset (copy ``c`` gets ``seed + c``)
-    :param image_size: Side of the square frames
-    :param grayscale: Reduce RGB frames to one channel
+    :param image_size: Side of the square frames that pixel observations are resized to (at least 36, for
+        SB3's CnnPolicy); unused for other observations
+    :param grayscale: Reduce RGB frames to one channel (pixel observations only)
     :param frame_stack: Number of stacked frames
     :param env_kwargs: PettingZoo env kwargs (``max_cycles``, ...)
     :return: The vec env and the number of agents per copy
+    :raises ValueError: For observations neither pipeline takes (not a ``Box``), or frames smaller than 36x36
     """
     if task not in TASKS:
         raise ValueError(f"Unknown task {task!r}. Known tasks: {sorted(TASKS)}.")
-    env = TASKS[task](**env_kwargs)
+    raw = TASKS[task](**env_kwargs)
+    try:
+        env = _preprocess(raw, task, image_size, grayscale, frame_stack)
+    except ValueError:
+        raw.close()
+        raise
     space = env.observation_space(env.possible_agents[0])
-    if not (space.dtype == np.uint8 and len(space.shape) == 3 and min(space.shape[:2]) >= 36):
-        raise ValueError(
-            f"Task {task!r} has {space} observations; the parameter-sharing reference uses SB3's CnnPolicy "
-            "and is set up for the pixel tasks (pistonball*, cooperative_pong)."
-        )
-    if grayscale and space.shape[-1] == 3:
-        env = ss.color_reduction_v0(env, "full")
-    env = ss.resize_v1(env, image_size, image_size)
-    env = ss.dtype_v0(env, np.uint8)
-    # The same frames as SuperSuit's converter gives, computed once per step instead of twice (as make_vec_env's
-    # pipeline does), so that env speed does not tilt wall-clock comparisons with the package's algorithms.
-    env = without_dropped_frames(env)
-    # Gray frames are (H, W); SB3's CnnPolicy needs a channel axis, which a 1-frame stack adds.
-    if frame_stack > 1 or len(env.observation_space(env.possible_agents[0]).shape) == 2:
-        env = ss.frame_stack_v1(env, frame_stack)
     n_agents = len(env.possible_agents)
     venv = ss.pettingzoo_env_to_vec_env_v1(env)
     venv = ss.concat_vec_envs_v1(venv, n_envs, num_cpus=0, base_class="stable_baselines3")
     seeded = SeededSuperSuitVecEnv(venv)
     if seed is not None:
         seeded.seed(seed)
-    return VecMonitor(seeded), n_agents
+    # Images stay channels-last: SB3 transposes them for CnnPolicy (VecTransposeImage), and only them.
+    if is_image_space(space) or len(space.shape) != 3:
+        return VecMonitor(seeded), n_agents
+    return VecMonitor(VecChannelFirst(seeded)), n_agents
 
 
 class SharedPolicyEpisodeLogger(BaseCallback):
