@@ -14,8 +14,10 @@ from sb3_clwpo.experiments.__main__ import main, parse_marks
 from sb3_clwpo.experiments.results import iqm as iqm_module
 from sb3_clwpo.experiments.results.iqm import bootstrap_iqm, iqm_interval
 from sb3_clwpo.experiments.results.plot import (
+    Panel,
     ablation_panels,
     aggregate,
+    algorithm_colors,
     load_curves,
     make_plots,
     seed_label,
@@ -231,6 +233,16 @@ def test_legend_says_where_a_short_run_ends() -> None:
     assert seed_label("MASAC", np.array([1, 1])) == "MASAC (1 seed)"
     # A run still going: 2 seeds up to episode 2, then only the finished one.
     assert seed_label("CLWPO", aggregate([np.ones(4), np.ones(2)]).n_seeds) == "CLWPO (2 seeds to episode 2, 1 to 4)"
+
+
+def test_an_algorithm_has_one_colour_in_every_panel() -> None:
+    curve = aggregate([np.ones(3)])
+    # Pistonball_6 before CLWPO's and MASAC's rows: MAPPO must keep the colour it has beside them on pistonball_5.
+    rows = [[Panel("pistonball_5", dict.fromkeys(["ppo", "mappo", "clwpo", "masac"], curve)),
+             Panel("pistonball_6", dict.fromkeys(["ppo", "mappo"], curve))]]  # fmt: skip
+    colors = algorithm_colors(rows)
+    assert colors == {"clwpo": "C0", "masac": "C1", "mappo": "C2", "ppo": "C3"}  # registry order
+    assert len(algorithm_colors([[Panel("a", dict.fromkeys(["mappo"], curve))]])) == 1
 
 
 def test_plot_writes_figures(synthetic_logs: Path, tmp_path: Path, capsys: pytest.CaptureFixture) -> None:

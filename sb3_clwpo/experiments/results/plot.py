@@ -174,6 +174,16 @@ def ablation_panels(curves: Mapping[str, Mapping[str, Curve]]) -> list[list[Pane
     return rows
 
 
+def algorithm_colors(rows: Sequence[Sequence[Panel]]) -> dict[str, str]:
+    """
+    One Matplotlib cycle colour per algorithm of the figure, in registry order: a panel that lacks some algorithms
+    (pistonball_6 before every row has run) would otherwise give its first line the first colour, another
+    algorithm's in the next panel.
+    """
+    algos = sorted({algo for row in rows for panel in row for algo in panel.curves}, key=algo_sort_key)
+    return {algo: f"C{index % 10}" for index, algo in enumerate(algos)}
+
+
 def plot_panels(
     rows: Sequence[Sequence[Panel]], path: str | Path, title: str, smooth: int, xlabel: str = "Training episodes"
 ) -> Path:
@@ -185,6 +195,7 @@ def plot_panels(
     # At least 6.4 inches wide: the wall-clock figure's two-line title did not fit above one panel.
     figure = Figure(figsize=(max(4.2 * n_columns, 6.4), 3.4 * len(rows)), layout="constrained")
     grid = figure.subplots(len(rows), n_columns, squeeze=False)
+    colors = algorithm_colors(rows)
     for axes, row in zip(grid, rows, strict=True):
         for ax in axes[len(row) :]:
             ax.set_visible(False)
@@ -192,7 +203,7 @@ def plot_panels(
             for algo in sorted(panel.curves, key=algo_sort_key):
                 curve = panel.curves[algo]
                 name = seed_label(panel.labels.get(algo, label(algo)), curve.n_seeds)
-                (line,) = ax.plot(curve.x, curve.mean, label=name)
+                (line,) = ax.plot(curve.x, curve.mean, label=name, color=colors[algo])
                 ax.fill_between(curve.x, curve.mean - curve.sem, curve.mean + curve.sem, color=line.get_color(), alpha=0.25)
                 for x, y in curve.seeds:
                     ax.plot(x, y, color=line.get_color(), alpha=0.35, linewidth=0.6)
