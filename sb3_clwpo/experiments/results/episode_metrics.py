@@ -23,15 +23,9 @@ from sb3_clwpo.experiments.runs.folders import Episodes, Run
 STANDARD_METRICS = ("steps", "team_return")
 
 
-@dataclass(frozen=True)
-class MetricCell:
-    """One column (``metric``) of one algorithm on one task at one mark: each seed's mean over its first episodes."""
+class SeedSummary:
+    """The mean and population std (``ddof=0``) over seeds of a table cell's ``values`` (None without values)."""
 
-    task: str
-    algo: str
-    mark: int
-    metric: str
-    seeds: tuple[int, ...]
     values: tuple[float, ...]
 
     @property
@@ -41,6 +35,18 @@ class MetricCell:
     @property
     def std(self) -> float | None:
         return float(np.std(self.values, ddof=0)) if self.values else None
+
+
+@dataclass(frozen=True)
+class MetricCell(SeedSummary):
+    """One column (``metric``) of one algorithm on one task at one mark: each seed's mean over its first episodes."""
+
+    task: str
+    algo: str
+    mark: int
+    metric: str
+    seeds: tuple[int, ...]
+    values: tuple[float, ...]
 
 
 def task_metrics(data: Mapping[Run, Episodes]) -> dict[str, tuple[str, ...]]:

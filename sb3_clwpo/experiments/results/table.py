@@ -27,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-from sb3_clwpo.experiments.results.episode_metrics import MetricCell, episode_metric_cells, metric_label
+from sb3_clwpo.experiments.results.episode_metrics import MetricCell, SeedSummary, episode_metric_cells, metric_label
 from sb3_clwpo.experiments.results.iqm import iqm_interval
 from sb3_clwpo.experiments.results.paper import (
     DEFAULT_TARGETS,
@@ -84,7 +84,7 @@ def time_to_target(episodes: Episodes, target: float, higher_is_better: bool, wi
 
 
 @dataclass(frozen=True)
-class Cell:
+class Cell(SeedSummary):
     """One algorithm on one task at one mark: the per-seed values and the paper's number."""
 
     task: str
@@ -93,14 +93,6 @@ class Cell:
     values: tuple[float, ...]
     seeds: tuple[int, ...]
     paper: tuple[float, float | None] | None
-
-    @property
-    def mean(self) -> float | None:
-        return float(np.mean(self.values)) if self.values else None
-
-    @property
-    def std(self) -> float | None:
-        return float(np.std(self.values, ddof=0)) if self.values else None
 
 
 def table1_cells(data: Mapping[Run, Episodes], marks: Sequence[int], with_paper_only: bool = True) -> list[Cell]:
