@@ -57,6 +57,13 @@ def task_metrics(data: Mapping[Run, Episodes]) -> dict[str, tuple[str, ...]]:
     return {task: STANDARD_METRICS + tuple(names) for task, names in extras.items() if names}
 
 
+def mean_at(values: np.ndarray, mark: int) -> float | None:
+    """A run's mean of a column over episodes ``1..mark`` (Table 1's value for the steps); None with fewer episodes."""
+    if len(values) < mark:
+        return None
+    return float(np.mean(values[:mark]))
+
+
 def _column(episodes: Episodes, metric: str) -> np.ndarray | None:
     """A run's column by name (standard or extra); None when its file has no such column."""
     return getattr(episodes, metric) if metric in STANDARD_METRICS else episodes.extras.get(metric)
@@ -84,7 +91,8 @@ def episode_metric_cells(
             runs = sorted(runs_by_key[(task, algo)], key=lambda item: item[0])
             for metric in metrics[task]:
                 columns = [(seed, _column(episodes, metric)) for seed, episodes in runs]
-                kept = [(seed, float(np.mean(col[:mark]))) for seed, col in columns if col is not None and len(col) >= mark]
+                at_mark = [(seed, mean_at(col, mark)) for seed, col in columns if col is not None]
+                kept = [(seed, value) for seed, value in at_mark if value is not None]
                 seeds, values = tuple(seed for seed, _ in kept), tuple(value for _, value in kept)
                 cells.append(MetricCell(task, algo, mark, metric, seeds, values))
     return cells

@@ -27,7 +27,13 @@ from typing import Any
 
 import numpy as np
 
-from sb3_clwpo.experiments.results.episode_metrics import MetricCell, SeedSummary, episode_metric_cells, metric_label
+from sb3_clwpo.experiments.results.episode_metrics import (
+    MetricCell,
+    SeedSummary,
+    episode_metric_cells,
+    mean_at,
+    metric_label,
+)
 from sb3_clwpo.experiments.results.iqm import iqm_interval
 from sb3_clwpo.experiments.results.paper import (
     DEFAULT_TARGETS,
@@ -50,13 +56,6 @@ def _algo_key(algo: str) -> tuple[int, int, str]:
     if algo in ALGOS:
         return (0, list(ALGOS).index(algo), algo)
     return (1, PAPER_ALGOS.index(algo), algo) if algo in PAPER_ALGOS else (2, 0, algo)
-
-
-def mean_steps_at(steps: np.ndarray, mark: int) -> float | None:
-    """Mean episode steps over episodes ``1..mark``; None when the run has fewer episodes."""
-    if len(steps) < mark:
-        return None
-    return float(np.mean(steps[:mark]))
 
 
 @dataclass(frozen=True)
@@ -115,7 +114,7 @@ def table1_cells(data: Mapping[Run, Episodes], marks: Sequence[int], with_paper_
             if with_paper_only:
                 algos |= {algo for algo in PAPER_ALGOS if algo in paper_mark.get(task, {})}
             for algo in sorted(algos, key=_algo_key):
-                at_mark = [(seed, mean_steps_at(steps, mark)) for seed, steps in steps_by_key.get((task, algo), [])]
+                at_mark = [(seed, mean_at(steps, mark)) for seed, steps in steps_by_key.get((task, algo), [])]
                 kept = [(seed, value) for seed, value in at_mark if value is not None]
                 values, seeds = tuple(value for _, value in kept), tuple(seed for seed, _ in kept)
                 cells.append(Cell(task, algo, mark, values, seeds, paper_mark.get(task, {}).get(algo)))
