@@ -6,8 +6,9 @@
 # stopped after 75 episodes of a 300-episode run (the same command resumes it), `critic_lambda=0.95` against the
 # defaults' and the shared weights' runs (../pistonball20, ../screen4; MAPPO's 25-episode team returns -6.6, 0.2,
 # 11.5, 63.0). `critic_lambda` was removed in d9571ff (no gain at 5 pistons), so the arm runs from a worktree of
-# 1309aee with that commit's CLWPO and soft-actor-critic changes undone. Run from the repository root; one
-# training at a time.
+# 1309aee with that commit's CLWPO and soft-actor-critic changes undone. Arm 2 adds one set of weights for every
+# piston (screen4's arm), as MAPPO has both GAE and shared weights. Run from the repository root; one training at a
+# time.
 set -euo pipefail
 root=$(pwd)
 here=$root/benchmarks/results/clwpo_cost
@@ -29,3 +30,4 @@ run() {  # arm name, then --hyperparams overrides
 }
 mkdir -p "$folder"
 run 1_critic_lambda_0.95 critic_lambda:0.95
+run 2_critic_lambda_shared critic_lambda:0.95 "policy_kwargs:{share_agent_params: true}"

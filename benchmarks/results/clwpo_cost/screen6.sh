@@ -1,0 +1,25 @@
+#!/usr/bin/env bash
+# Screen 6 of the CLWPO-cost question: learning from the first episodes. Half MAPPO's 102 episodes means the
+# 31-step 50-episode mean by about episode 51; at the defaults (learning_starts 5000 agent-steps) learning starts
+# at episode 8-11 (cpu_rerun), and those random episodes average 61-102 steps. Screen 2 found learning_starts 2000
+# no faster with one update per 4 env steps; with the 4x update boost after it, now the pistonball default, it is
+# untested. CLWPO on pistonball_5, 80 episodes, the shipped defaults (the cpu_rerun runs are the baseline arm)
+# against learning_starts 2500, 1000 and 500. Run from the repository root (SEED=n for another seed, ARMS="..." for
+# some arms only); one training at a time.
+set -euo pipefail
+folder=benchmarks/results/clwpo_cost/screen6
+seed=${SEED:-0}
+episodes=${EPISODES:-80}
+run() {  # arm name, then --hyperparams overrides
+    local arm=$1; shift
+    if [ -n "${ARMS:-}" ] && [[ " $ARMS " != *" $arm "* ]]; then return; fi
+    local csv="$folder/$arm/clwpo/pistonball_5/seed_$seed/episodes.csv"
+    if [ -f "$csv" ] && [ "$(($(wc -l < "$csv") - 1))" -ge "$episodes" ]; then return; fi  # done: a rerun skips it
+    python -m sb3_clwpo.experiments train --algo clwpo --task pistonball_5 --seed "$seed" --episodes "$episodes" \
+        --log-folder "$folder/$arm" --no-progress-bar --checkpoint-minutes 10 --hyperparams "$@" \
+        >> "$folder/${arm}_s$seed.log" 2>&1
+}
+mkdir -p "$folder"
+run 1_learning_starts_2500 learning_starts:2500
+run 2_learning_starts_1000 learning_starts:1000
+run 3_learning_starts_500 learning_starts:500
