@@ -155,6 +155,8 @@ def test_world_model_loss_terms(trained: MAMBA) -> None:
     th.testing.assert_close(loss.total, loss.reconstruction + loss.reward + loss.continuation + kl)
     scaled = world_model_loss(policy.world_model, posterior, data, kl_scale=0.5)
     th.testing.assert_close(scaled.total, loss.total - 0.5 * kl)
+    weighted = world_model_loss(policy.world_model, posterior, data, reward_scale=10.0)
+    th.testing.assert_close(weighted.total, loss.total + 9.0 * loss.reward)
 
 
 def test_reward_loss_is_half_squared_error_so_it_fits_the_mean(trained: MAMBA, monkeypatch: pytest.MonkeyPatch) -> None:
@@ -317,6 +319,7 @@ def test_bad_inputs_name_the_argument_and_the_fix(trained: MAMBA) -> None:
         ({"ent_coef_decay": 2.0}, "ent_coef_decay"),
         ({"kl_balance": 1.2}, "kl_balance"),
         ({"free_nats": -1.0}, "free_nats"),
+        ({"reward_scale": -1.0}, "reward_scale"),
         ({"lam": 2.0}, "lam must be"),
         ({"advantage_normalization": "rank"}, "advantage_normalization must be one of std, none"),
         ({"policy_kwargs": {"world_model_lr": 1e-3}}, r"world_model_learning_rate=\.\.\. to MAMBA itself"),

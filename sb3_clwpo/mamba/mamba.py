@@ -88,6 +88,8 @@ class MAMBA(MultiAgentOffPolicyAlgorithm):
     :param imagination_batch_size: Number of posterior states (of the ``B * T`` in a batch) imagination starts
         from, drawn at random each update; None: all of them (the reference)
     :param kl_scale: Weight of the KL term of the world-model loss
+    :param reward_scale: Weight of the reward term of the world-model loss: the reconstruction sums over pixels, so
+        at 1 it outweighs the reward error by 10-100x in the first updates
     :param kl_balance: KL balancing, the weight of the prior-training side (DreamerV2's 0.8)
     :param free_nats: Free nats of each KL side (0: the reference uses none)
     :param max_grad_norm: Gradient-norm clip of every step (``GRAD_CLIP``, ``GRAD_CLIP_POLICY``)
@@ -129,6 +131,7 @@ class MAMBA(MultiAgentOffPolicyAlgorithm):
         advantage_normalization: str = "std",
         imagination_batch_size: int | None = None,
         kl_scale: float = 1.0,
+        reward_scale: float = 1.0,
         kl_balance: float = 0.8,
         free_nats: float = 0.0,
         max_grad_norm: float = 100.0,
@@ -159,6 +162,7 @@ class MAMBA(MultiAgentOffPolicyAlgorithm):
         check_range("lam", lam, 0.0, 1.0, "the reference uses 0.95")
         check_range("kl_balance", kl_balance, 0.0, 1.0, "DreamerV2's and MAMBA's 0.8")
         check_range("kl_scale", kl_scale, 0.0, float("inf"), "default 1")
+        check_range("reward_scale", reward_scale, 0.0, float("inf"), "default 1, the reference's")
         check_range("free_nats", free_nats, 0.0, float("inf"), "0: the reference uses none")
         check_range("max_grad_norm", max_grad_norm, 1e-12, float("inf"), "the reference uses 100")
         if advantage_normalization not in ADVANTAGE_NORMALIZATIONS:
@@ -196,6 +200,7 @@ class MAMBA(MultiAgentOffPolicyAlgorithm):
         self.clip_range, self.ent_coef, self.ent_coef_decay = float(clip_range), float(ent_coef), float(ent_coef_decay)
         self.advantage_normalization, self.imagination_batch_size = advantage_normalization, imagination_batch_size
         self.kl_scale, self.kl_balance, self.free_nats = float(kl_scale), float(kl_balance), float(free_nats)
+        self.reward_scale = float(reward_scale)
         self.max_grad_norm = float(max_grad_norm)
         if _init_setup_model:
             self._setup_model()
@@ -254,7 +259,9 @@ class MAMBA(MultiAgentOffPolicyAlgorithm):
         world_model = self.policy.world_model
         with self.policy.autocast():
             posterior = world_model.observe(data.observations, self.policy.head.encode(data.actions), data.is_first)
-        loss = world_model_loss(world_model, posterior, data, self.kl_scale, self.kl_balance, self.free_nats)
+        loss = world_model_loss(
+            world_model, posterior, data, self.kl_scale, self.kl_balance, self.free_nats, self.reward_scale
+        )
         return posterior, loss
 
     def imagine(self, posterior: Posterior, active: th.Tensor) -> ImaginedTrajectories:

@@ -44,6 +44,7 @@ def world_model_loss(
     kl_scale: float = 1.0,
     kl_balance: float = 0.8,
     free_nats: float = 0.0,
+    reward_scale: float = 1.0,
 ) -> WorldModelLoss:
     """
     The world-model loss over a window batch.
@@ -54,6 +55,7 @@ def world_model_loss(
     :param kl_scale: Weight of the KL term (1 in the reference)
     :param kl_balance: KL balancing, the weight of the prior-training side (0.8)
     :param free_nats: Free nats of each KL side (0: the reference uses none)
+    :param reward_scale: Weight of the reward term (1 in the reference)
     """
     features = world_model.features(posterior.hidden, posterior.latent)
     target = data.observations.float() * world_model.encoder.scale
@@ -74,5 +76,5 @@ def world_model_loss(
     kl = balanced_categorical_kl(
         posterior.post_logits, posterior.prior_logits, world_model.n_categoricals, kl_balance, free_nats
     ).mean()
-    total = reconstruction + reward + continuation + kl_scale * kl
+    total = reconstruction + reward_scale * reward + continuation + kl_scale * kl
     return WorldModelLoss(total, reconstruction, reward, continuation, kl)
