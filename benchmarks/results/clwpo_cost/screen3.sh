@@ -8,15 +8,9 @@ set -euo pipefail
 folder=benchmarks/results/clwpo_cost/screen3
 seed=${SEED:-0}
 episodes=${EPISODES:-80}
-run() {  # arm name, then --hyperparams overrides
-    local arm=$1; shift
-    if [ -n "${ARMS:-}" ] && [[ " $ARMS " != *" $arm "* ]]; then return; fi
-    local csv="$folder/$arm/clwpo/pistonball_5/seed_$seed/episodes.csv"
-    if [ -f "$csv" ] && [ "$(($(wc -l < "$csv") - 1))" -ge "$episodes" ]; then return; fi  # done: a rerun skips it
-    python -m sb3_clwpo.experiments train --algo clwpo --task pistonball_5 --seed "$seed" --episodes "$episodes" \
-        --log-folder "$folder/$arm" --no-progress-bar --checkpoint-minutes 10 ${1:+--hyperparams "$@"} \
-        >> "$folder/${arm}_s$seed.log" 2>&1
-}
+algo=clwpo task=pistonball_5
+# shellcheck source=benchmarks/screen_arm.sh
+source benchmarks/screen_arm.sh
 mkdir -p "$folder"
-run 1_critic_lambda_0.8 "critic_lambda:0.8"
-run 2_update_boost_8 "update_boost:[8, 1000]"
+screen_arm 1_critic_lambda_0.8 "critic_lambda:0.8"
+screen_arm 2_update_boost_8 "update_boost:[8, 1000]"

@@ -10,16 +10,10 @@ set -euo pipefail
 folder=benchmarks/results/clwpo_cost/screen6
 seed=${SEED:-0}
 episodes=${EPISODES:-80}
-run() {  # arm name, then --hyperparams overrides
-    local arm=$1; shift
-    if [ -n "${ARMS:-}" ] && [[ " $ARMS " != *" $arm "* ]]; then return; fi
-    local csv="$folder/$arm/clwpo/pistonball_5/seed_$seed/episodes.csv"
-    if [ -f "$csv" ] && [ "$(($(wc -l < "$csv") - 1))" -ge "$episodes" ]; then return; fi  # done: a rerun skips it
-    python -m sb3_clwpo.experiments train --algo clwpo --task pistonball_5 --seed "$seed" --episodes "$episodes" \
-        --log-folder "$folder/$arm" --no-progress-bar --checkpoint-minutes 10 --hyperparams "$@" \
-        >> "$folder/${arm}_s$seed.log" 2>&1
-}
+algo=clwpo task=pistonball_5
+# shellcheck source=benchmarks/screen_arm.sh
+source benchmarks/screen_arm.sh
 mkdir -p "$folder"
-run 1_learning_starts_2500 learning_starts:2500
-run 2_learning_starts_1000 learning_starts:1000
-run 3_learning_starts_500 learning_starts:500
+screen_arm 1_learning_starts_2500 learning_starts:2500
+screen_arm 2_learning_starts_1000 learning_starts:1000
+screen_arm 3_learning_starts_500 learning_starts:500

@@ -10,16 +10,10 @@ folder=benchmarks/results/archive/mamba_screen/screen2
 seed=${SEED:-0}
 episodes=${EPISODES:-300}
 cpu_sizes=(batch_size:8 seq_len:20 imagination_batch_size:64 "train_freq:[2, episode]")
-run() {  # arm name, then --hyperparams overrides over the cpu sizes
-    local arm=$1; shift
-    if [ -n "${ARMS:-}" ] && [[ " $ARMS " != *" $arm "* ]]; then return; fi
-    local csv="$folder/$arm/mamba/pistonball_5/seed_$seed/episodes.csv"
-    if [ -f "$csv" ] && [ "$(($(wc -l < "$csv") - 1))" -ge "$episodes" ]; then return; fi  # done: a rerun skips it
-    python -m sb3_clwpo.experiments train --algo mamba --task pistonball_5 --seed "$seed" --episodes "$episodes" \
-        --log-folder "$folder/$arm" --no-progress-bar --checkpoint-minutes 10 --hyperparams "${cpu_sizes[@]}" "$@" \
-        >> "$folder/${arm}_s$seed.log" 2>&1
-}
+algo=mamba task=pistonball_5
+# shellcheck source=benchmarks/screen_arm.sh
+source benchmarks/screen_arm.sh
 mkdir -p "$folder"
-run 1_shared_params "policy_kwargs:{share_agent_params: true}"
-run 2_batch_32 batch_size:32
+screen_arm 1_shared_params "${cpu_sizes[@]}" "policy_kwargs:{share_agent_params: true}"
+screen_arm 2_batch_32 "${cpu_sizes[@]}" batch_size:32
 # Arm 3 (symlog_rewards:true) ran at commit ff650aa; the option is removed since.

@@ -14,17 +14,11 @@ folder=benchmarks/results/archive/mamba_screen/screen3
 seed=${SEED:-1}
 episodes=${EPISODES:-300}
 sizes=(batch_size:32 seq_len:20 imagination_batch_size:64 "train_freq:[2, episode]")
-run() {  # arm name, then --hyperparams overrides over the sizes
-    local arm=$1; shift
-    if [ -n "${ARMS:-}" ] && [[ " $ARMS " != *" $arm "* ]]; then return; fi
-    local csv="$folder/$arm/mamba/pistonball_5/seed_$seed/episodes.csv"
-    if [ -f "$csv" ] && [ "$(($(wc -l < "$csv") - 1))" -ge "$episodes" ]; then return; fi  # done: a rerun skips it
-    python -m sb3_clwpo.experiments train --algo mamba --task pistonball_5 --seed "$seed" --episodes "$episodes" \
-        --log-folder "$folder/$arm" --no-progress-bar --checkpoint-minutes 10 --hyperparams "${sizes[@]}" "$@" \
-        >> "$folder/${arm}_s$seed.log" 2>&1
-}
+algo=mamba task=pistonball_5
+# shellcheck source=benchmarks/screen_arm.sh
+source benchmarks/screen_arm.sh
 mkdir -p "$folder"
-run 1_reward_scale_10 reward_scale:10
-run 2_advantages_unnormalised advantage_normalization:none
-run 3_horizon_5 horizon:5
-run 4_world_model_lr_1e-3 world_model_learning_rate:0.001
+screen_arm 1_reward_scale_10 "${sizes[@]}" reward_scale:10
+screen_arm 2_advantages_unnormalised "${sizes[@]}" advantage_normalization:none
+screen_arm 3_horizon_5 "${sizes[@]}" horizon:5
+screen_arm 4_world_model_lr_1e-3 "${sizes[@]}" world_model_learning_rate:0.001
