@@ -1,8 +1,13 @@
 #!/usr/bin/env bash
-# One arm of a screen, for the screen scripts under benchmarks/results/ to source. They set `folder`, `algo`, `task`,
-# `seed` and `episodes`; `screen_arm NAME [KEY:VALUE ...]` trains the arm into $folder/NAME (its log beside it) with
-# those --hyperparams overrides, and returns at once where the run is done or ARMS="..." leaves the arm out. A
-# cut-off run resumes from its checkpoint.
+# One arm of a screen, for the screen scripts under benchmarks/results/ to source. `screen_setup FOLDER ALGO TASK SEED
+# EPISODES` names the screen (SEED=n and EPISODES=n in the environment override the last two); then
+# `screen_arm NAME [KEY:VALUE ...]` trains the arm into FOLDER/NAME (its log beside it) with those --hyperparams
+# overrides, and returns at once where the run is done or ARMS="..." leaves the arm out. A cut-off run resumes from
+# its checkpoint.
+screen_setup() {
+    folder=$1 algo=$2 task=$3 seed=${SEED:-$4} episodes=${EPISODES:-$5}
+    mkdir -p "$folder"
+}
 screen_arm() {
     local arm=$1; shift
     if [ -n "${ARMS:-}" ] && [[ " $ARMS " != *" $arm "* ]]; then return; fi

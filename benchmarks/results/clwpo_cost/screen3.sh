@@ -5,12 +5,8 @@
 # (0.8) along each window for the critics' targets, and 8x instead of 4x the updates after learning_starts.
 # Run from the repository root (SEED=n for another seed, ARMS="..." for some arms only); one training at a time.
 set -euo pipefail
-folder=benchmarks/results/clwpo_cost/screen3
-seed=${SEED:-0}
-episodes=${EPISODES:-80}
-algo=clwpo task=pistonball_5
 # shellcheck source=benchmarks/screen_arm.sh
 source benchmarks/screen_arm.sh
-mkdir -p "$folder"
+screen_setup benchmarks/results/clwpo_cost/screen3 clwpo pistonball_5 0 80
 screen_arm 1_critic_lambda_0.8 "critic_lambda:0.8"
 screen_arm 2_update_boost_8 "update_boost:[8, 1000]"

@@ -7,13 +7,9 @@
 # against learning_starts 2500, 1000 and 500. Run from the repository root (SEED=n for another seed, ARMS="..." for
 # some arms only); one training at a time.
 set -euo pipefail
-folder=benchmarks/results/clwpo_cost/screen6
-seed=${SEED:-0}
-episodes=${EPISODES:-80}
-algo=clwpo task=pistonball_5
 # shellcheck source=benchmarks/screen_arm.sh
 source benchmarks/screen_arm.sh
-mkdir -p "$folder"
+screen_setup benchmarks/results/clwpo_cost/screen6 clwpo pistonball_5 0 80
 screen_arm 1_learning_starts_2500 learning_starts:2500
 screen_arm 2_learning_starts_1000 learning_starts:1000
 screen_arm 3_learning_starts_500 learning_starts:500

@@ -6,14 +6,10 @@
 # (benchmarks/results/cpu/mamba) are the baseline arm. Run from the repository root (SEED=n for another seed,
 # ARMS="..." for some arms only); one training at a time.
 set -euo pipefail
-folder=benchmarks/results/archive/mamba_screen/screen2
-seed=${SEED:-0}
-episodes=${EPISODES:-300}
 cpu_sizes=(batch_size:8 seq_len:20 imagination_batch_size:64 "train_freq:[2, episode]")
-algo=mamba task=pistonball_5
 # shellcheck source=benchmarks/screen_arm.sh
 source benchmarks/screen_arm.sh
-mkdir -p "$folder"
+screen_setup benchmarks/results/archive/mamba_screen/screen2 mamba pistonball_5 0 300
 screen_arm 1_shared_params "${cpu_sizes[@]}" "policy_kwargs:{share_agent_params: true}"
 screen_arm 2_batch_32 "${cpu_sizes[@]}" batch_size:32
 # Arm 3 (symlog_rewards:true) ran at commit ff650aa; the option is removed since.

@@ -10,14 +10,10 @@
 # learning rate (1e-3). Run from the repository root
 # (SEED=n for another seed, ARMS="..." for some arms only); one training at a time.
 set -euo pipefail
-folder=benchmarks/results/archive/mamba_screen/screen3
-seed=${SEED:-1}
-episodes=${EPISODES:-300}
 sizes=(batch_size:32 seq_len:20 imagination_batch_size:64 "train_freq:[2, episode]")
-algo=mamba task=pistonball_5
 # shellcheck source=benchmarks/screen_arm.sh
 source benchmarks/screen_arm.sh
-mkdir -p "$folder"
+screen_setup benchmarks/results/archive/mamba_screen/screen3 mamba pistonball_5 1 300
 screen_arm 1_reward_scale_10 "${sizes[@]}" reward_scale:10
 screen_arm 2_advantages_unnormalised "${sizes[@]}" advantage_normalization:none
 screen_arm 3_horizon_5 "${sizes[@]}" horizon:5
