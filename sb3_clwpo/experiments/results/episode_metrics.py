@@ -10,7 +10,7 @@ env reported no metric for, see ``common/callbacks.py``) are kept in the means, 
 """
 
 from collections import defaultdict
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -57,11 +57,16 @@ def task_metrics(data: Mapping[Run, Episodes]) -> dict[str, tuple[str, ...]]:
     return {task: STANDARD_METRICS + tuple(names) for task, names in extras.items() if names}
 
 
-def mean_at(values: np.ndarray, mark: int) -> float | None:
-    """A run's mean of a column over episodes ``1..mark`` (Table 1's value for the steps); None with fewer episodes."""
-    if len(values) < mark:
-        return None
-    return float(np.mean(values[:mark]))
+def seed_means_at(columns: Iterable[tuple[int, np.ndarray]], mark: int) -> tuple[tuple[int, ...], tuple[float, ...]]:
+    """
+    Each run's mean of a column over episodes ``1..mark`` (Table 1's value for the steps), for the runs that have
+    that many episodes: their seeds and their means, in the order given.
+
+    :param columns: ``(seed, column)`` of each run
+    :param mark: Episode mark
+    """
+    kept = [(seed, float(np.mean(column[:mark]))) for seed, column in columns if len(column) >= mark]
+    return tuple(seed for seed, _ in kept), tuple(value for _, value in kept)
 
 
 def _column(episodes: Episodes, metric: str) -> np.ndarray | None:
@@ -90,10 +95,8 @@ def episode_metric_cells(
         for task, algo in sorted(runs_by_key, key=lambda key: (task_sort_key(key[0]), algo_key(key[1]))):
             runs = sorted(runs_by_key[(task, algo)], key=lambda item: item[0])
             for metric in metrics[task]:
-                columns = [(seed, _column(episodes, metric)) for seed, episodes in runs]
-                at_mark = [(seed, mean_at(col, mark)) for seed, col in columns if col is not None]
-                kept = [(seed, value) for seed, value in at_mark if value is not None]
-                seeds, values = tuple(seed for seed, _ in kept), tuple(value for _, value in kept)
+                columns = [(seed, column) for seed, episodes in runs if (column := _column(episodes, metric)) is not None]
+                seeds, values = seed_means_at(columns, mark)
                 cells.append(MetricCell(task, algo, mark, metric, seeds, values))
     return cells
 

@@ -31,8 +31,8 @@ from sb3_clwpo.experiments.results.episode_metrics import (
     MetricCell,
     SeedSummary,
     episode_metric_cells,
-    mean_at,
     metric_label,
+    seed_means_at,
 )
 from sb3_clwpo.experiments.results.iqm import iqm_interval
 from sb3_clwpo.experiments.results.paper import (
@@ -114,9 +114,7 @@ def table1_cells(data: Mapping[Run, Episodes], marks: Sequence[int], with_paper_
             if with_paper_only:
                 algos |= {algo for algo in PAPER_ALGOS if algo in paper_mark.get(task, {})}
             for algo in sorted(algos, key=_algo_key):
-                at_mark = [(seed, mean_at(steps, mark)) for seed, steps in steps_by_key.get((task, algo), [])]
-                kept = [(seed, value) for seed, value in at_mark if value is not None]
-                values, seeds = tuple(value for _, value in kept), tuple(seed for seed, _ in kept)
+                seeds, values = seed_means_at(steps_by_key.get((task, algo), []), mark)
                 cells.append(Cell(task, algo, mark, values, seeds, paper_mark.get(task, {}).get(algo)))
     return cells
 
