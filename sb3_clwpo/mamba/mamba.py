@@ -260,8 +260,9 @@ class MAMBA(MultiAgentOffPolicyAlgorithm):
         with self.policy.autocast():
             posterior = world_model.observe(data.observations, self.policy.head.encode(data.actions), data.is_first)
         loss = world_model_loss(
-            world_model, posterior, data, self.kl_scale, self.kl_balance, self.free_nats, self.reward_scale
-        )
+            world_model, posterior, data, kl_scale=self.kl_scale, kl_balance=self.kl_balance,
+            free_nats=self.free_nats, reward_scale=self.reward_scale,
+        )  # fmt: skip
         return posterior, loss
 
     def imagine(self, posterior: Posterior, active: th.Tensor) -> ImaginedTrajectories:
