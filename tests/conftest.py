@@ -99,8 +99,8 @@ TINY_MAMBA_POLICY: dict[str, Any] = {
     "attention_layers": 1, "attention_heads": 2, "mlp_dim": 32, "net_arch": [32], "critic_dim": 16,
 }  # fmt: skip
 TINY_MAMBA: dict[str, Any] = {
-    "learning_starts": 60, "batch_size": 4, "seq_len": 6, "buffer_size": 800, "train_freq": 2, "horizon": 3,
-    "ppo_epochs": 2, "ppo_batch_size": 32, "policy_kwargs": TINY_MAMBA_POLICY,
+    "learning_starts": 60, "batch_size": 4, "seq_len": 6, "buffer_size": 800, "train_freq": 2, "gradient_steps": 1,
+    "world_model_gradient_steps": 2, "horizon": 3, "ppo_epochs": 2, "ppo_batch_size": 32, "policy_kwargs": TINY_MAMBA_POLICY,
 }  # fmt: skip
 
 

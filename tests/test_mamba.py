@@ -254,6 +254,26 @@ def test_gradient_routing(trained: MAMBA) -> None:
 # --- the algorithm ---------------------------------------------------------------------------------------------
 
 
+def _adam_steps(optimizer: th.optim.Optimizer) -> int:
+    """Steps an Adam optimizer has taken (its first parameter's ``step``)."""
+    return int(optimizer.state[optimizer.param_groups[0]["params"][0]]["step"])
+
+
+def test_world_model_takes_its_steps_for_each_actor_update() -> None:
+    # The reference trains its world model on 60 batches for every 4 actor batches of an episode: 15 to one.
+    model = tiny_model(seed=0, world_model_gradient_steps=3)
+    model.learn(100)
+    policy = model.policy
+    optimizers = (policy.world_model_optimizer, policy.actor_optimizer, policy.critic_optimizer)
+    before = [_adam_steps(optimizer) for optimizer in optimizers]
+    model.train(gradient_steps=2, batch_size=model.batch_size)
+    world_model, actor, critic = (_adam_steps(optimizer) - start for optimizer, start in zip(optimizers, before, strict=True))
+    # Each update: 3 world-model steps, then ppo_epochs passes over the imagined steps (one actor and one critic step
+    # per minibatch of ppo_batch_size); 4 starts of 6 steps, 3 imagined steps each: 72 steps, 3 minibatches of 32.
+    assert world_model == 2 * 3
+    assert actor == critic == 2 * model.ppo_epochs * math.ceil(model.batch_size * model.seq_len * model.horizon / 32)
+
+
 def test_learn_logs_every_loss_term_with_callbacks_and_progress_bar(tmp_path) -> None:
     from stable_baselines3.common.callbacks import CheckpointCallback
 
@@ -362,6 +382,7 @@ def test_learns_a_cooperative_team_task() -> None:
     env = make_vec_env(VectorTeamEnv, n_envs=2, seed=0)
     model = MAMBA(
         "MlpPolicy", env, seed=0, learning_starts=200, batch_size=32, seq_len=4, buffer_size=5000, train_freq=1,
+        gradient_steps=1, world_model_gradient_steps=1,
         learning_rate=3e-4, world_model_learning_rate=4e-3, horizon=1, ppo_epochs=2, ppo_batch_size=512,
         ent_coef=0.03, advantage_normalization="none", gamma=0.5, imagination_batch_size=64,
         policy_kwargs={**TINY_MAMBA_POLICY, "hidden_dim": 32, "n_categoricals": 8, "n_classes": 8, "attention_dim": 32,

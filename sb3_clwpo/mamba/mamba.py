@@ -34,7 +34,9 @@ class MAMBA(MultiAgentOffPolicyAlgorithm):
     1. sample ``(B, T)`` windows; one pass of the world model over them (``world_model.py``): per-agent CNN
        encoder, GRU whose inputs are the agents' ``(z, a)`` embeddings mixed by self-attention across agents,
        discrete ``n_categoricals x n_classes`` latents (straight-through), decoder, reward and continuation heads;
-    2. world-model step on reconstruction + reward + continuation + balanced KL (Sec. 4.1, ``world_model_loss.py``);
+    2. world-model step on reconstruction + reward + continuation + balanced KL (Sec. 4.1, ``world_model_loss.py``),
+       after ``world_model_gradient_steps - 1`` steps on windows of their own: the reference trains its world model
+       on 60 batches (``MODEL_EPOCHS``) for every 4 of its actor (``EPOCHS``), 15 to one;
     3. imagination of ``horizon`` steps from every posterior state with every agent's actor on its own features
        ``[h^i, z^i]`` and the world model's (communicating) transition; lambda-returns from the attention critic;
     4. ``ppo_epochs`` epochs of minibatches of the imagined steps: PPO-clip actor step (old log-probabilities from
@@ -51,9 +53,10 @@ class MAMBA(MultiAgentOffPolicyAlgorithm):
     Defaults are the reference's (``configs/dreamer/DreamerLearnerConfig.py``, ``DreamerAgentConfig.py``): model
     learning rate 2e-4, actor and critic 5e-4, batch 40 windows of 50 steps, horizon 15, 5 PPO epochs of
     minibatches of 2000, clip 0.2, entropy 1e-3 annealed by 0.99998 per actor step, gamma 0.99, lambda 0.95,
-    gradient norm 100, 32 x 32 latents, 256-wide networks, KL balance 0.8 without free nats, and one update per
-    finished episode (the reference trains after each episode of its worker). At these sizes one pistonball_5
-    update takes about 2 minutes in fp32 on a 2-core CPU (``benchmarks/profiling/mamba_update.py``); the ``cpu`` protocol
+    gradient norm 100, 32 x 32 latents, 256-wide networks, KL balance 0.8 without free nats, and after each
+    finished episode 4 updates of 15 world-model steps each (the reference's 60 world-model and 4 actor batches
+    after each episode of its worker). At these sizes one pistonball_5 update with a single world-model step takes
+    about 2 minutes in fp32 on a 2-core CPU (``benchmarks/profiling/mamba_update.py``); the ``cpu`` protocol
     (``experiments/protocols/cpu.yml``) runs MAMBA at smaller ones.
 
     Departures: each agent has its own network weights, as in the package's other algorithms (the reference shares
@@ -93,8 +96,10 @@ class MAMBA(MultiAgentOffPolicyAlgorithm):
     :param kl_balance: KL balancing, the weight of the prior-training side (DreamerV2's 0.8)
     :param free_nats: Free nats of each KL side (0: the reference uses none)
     :param max_grad_norm: Gradient-norm clip of every step (``GRAD_CLIP``, ``GRAD_CLIP_POLICY``)
+    :param world_model_gradient_steps: World-model steps per update, each on its own windows, the last on those
+        imagination starts from (``MODEL_EPOCHS / EPOCHS``: 60 / 4 in the reference)
     :param train_freq: Update every ``train_freq``: by default ``(1, "episode")``, once per finished team episode
-    :param gradient_steps: Updates per ``train_freq``
+    :param gradient_steps: Updates per ``train_freq`` (``EPOCHS``)
     :param replay_buffer_class: Replay buffer class (default ``MultiAgentSequenceReplayBuffer``)
     :param replay_buffer_kwargs: Keyword arguments of the replay buffer
     :param mixed_precision: bf16 autocast for network passes: ``"auto"``, ``True`` or ``False``
@@ -135,8 +140,9 @@ class MAMBA(MultiAgentOffPolicyAlgorithm):
         kl_balance: float = 0.8,
         free_nats: float = 0.0,
         max_grad_norm: float = 100.0,
+        world_model_gradient_steps: int = 15,
         train_freq: int | tuple[int, str] = (1, "episode"),
-        gradient_steps: int = 1,
+        gradient_steps: int = 4,
         replay_buffer_class: type[ReplayBuffer] | None = None,
         replay_buffer_kwargs: dict[str, Any] | None = None,
         mixed_precision: bool | str = "auto",
@@ -152,6 +158,8 @@ class MAMBA(MultiAgentOffPolicyAlgorithm):
             check_discrete(multi_agent_layout(env).action_space)  # type: ignore[arg-type]
         check_number("horizon", horizon, 1, integer=True, hint=" (imagined steps; the reference uses 15)")
         check_number("ppo_epochs", ppo_epochs, 1, integer=True, hint=" (the reference uses 5)")
+        model_steps_hint = " (world-model steps per update; the reference's 60 per 4 updates is 15)"
+        check_number("world_model_gradient_steps", world_model_gradient_steps, 1, integer=True, hint=model_steps_hint)
         steps_hint = " (imagined steps per minibatch; the reference uses 2000)"
         check_number("ppo_batch_size", ppo_batch_size, 1, integer=True, hint=steps_hint)
         every_state = " (None: every state)"
@@ -201,6 +209,7 @@ class MAMBA(MultiAgentOffPolicyAlgorithm):
         self.advantage_normalization, self.imagination_batch_size = advantage_normalization, imagination_batch_size
         self.kl_scale, self.kl_balance, self.free_nats = float(kl_scale), float(kl_balance), float(free_nats)
         self.reward_scale = float(reward_scale)
+        self.world_model_gradient_steps = int(world_model_gradient_steps)
         self.max_grad_norm = float(max_grad_norm)
         if _init_setup_model:
             self._setup_model()
@@ -293,11 +302,22 @@ class MAMBA(MultiAgentOffPolicyAlgorithm):
             return (advantages - counted.mean()) / (counted.std() + 1e-4)
         return advantages
 
+    def world_model_step(self, data: MultiAgentSequenceSamples) -> tuple[Posterior, WorldModelLoss]:
+        """One world-model gradient step on ``data``; returns the posterior (before the step) and the loss terms."""
+        posterior, model_loss = self.world_model_loss(data)
+        world_model = self.policy.world_model
+        self._clipped_step(self.policy.world_model_optimizer, world_model, model_loss.total, "world_model/total")
+        return posterior, model_loss
+
     def _update(self, data: MultiAgentSequenceSamples) -> dict[str, float]:
         policy = self.policy
-        # 1-2. World model.
-        posterior, model_loss = self.world_model_loss(data)
-        self._clipped_step(policy.world_model_optimizer, policy.world_model, model_loss.total, "world_model/total")
+        # 1-2. World model: its extra steps on fresh windows first, then one on those imagination starts from, so
+        # the world model takes world_model_gradient_steps steps for each actor step (the reference's 15 to one).
+        for _ in range(self.world_model_gradient_steps - 1):
+            self.world_model_step(
+                self.replay_buffer.sample(self.batch_size, env=self._vec_normalize_env, seq_len=self.seq_len)
+            )
+        posterior, model_loss = self.world_model_step(data)
         logs = {f"world_model/{field}": float(value.detach()) for field, value in model_loss._asdict().items()}
 
         # 3. Imagination from the detached posterior states (imagine runs without gradient).

@@ -12,7 +12,7 @@
 # (the paper's methods never do), so its runs stop at 100 episodes, the same for every algorithm: about 45 minutes
 # for CLWPO at its 110 agent-steps/s. MAMBA's groups run below the reference's sizes, which take about 35 hours per
 # 1000 pistonball_5 episodes here (the `paper` protocol keeps them): 8 windows of 20 steps, imagination from 64 of
-# their 160 states, one update per two finished team episodes (docs/experiments.md, "MAMBA's CPU sizes").
+# their 160 states, one update (one world-model step) per two finished team episodes (docs/experiments.md, "MAMBA's CPU sizes").
 episodes: 1000
 seeds: [0, 1, 2]
 groups:
@@ -25,6 +25,8 @@ groups:
       seq_len: 20
       imagination_batch_size: 64
       train_freq: [2, episode]
+      gradient_steps: 1
+      world_model_gradient_steps: 1
   - algos: [clwpo, masac, ppo, mappo]
     tasks: [pursuit]
     episodes: 100
