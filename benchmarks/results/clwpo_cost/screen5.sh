@@ -7,8 +7,8 @@
 # defaults' and the shared weights' runs (../pistonball20, ../screen4; MAPPO's 25-episode team returns -6.6, 0.2,
 # 11.5, 63.0). `critic_lambda` was removed in d9571ff (no gain at 5 pistons), so the arm runs from a worktree of
 # 1309aee with that commit's CLWPO and soft-actor-critic changes undone. Arm 2 adds one set of weights for every
-# piston (screen4's arm), as MAPPO has both GAE and shared weights. Run from the repository root; one training at a
-# time.
+# piston (screen4's arm), as MAPPO has both GAE and shared weights. Run from the repository root (ARMS="..." for
+# some arms only); one training at a time.
 set -euo pipefail
 root=$(pwd)
 here=$root/benchmarks/results/clwpo_cost
@@ -21,6 +21,7 @@ if [ ! -d "$code" ]; then
 fi
 run() {  # arm name, then --hyperparams overrides
     local arm=$1; shift
+    if [ -n "${ARMS:-}" ] && [[ " $ARMS " != *" $arm "* ]]; then return; fi  # ARMS="..." runs those arms only
     local csv="$folder/$arm/clwpo/pistonball/seed_0/episodes.csv"
     if [ -f "$csv" ] && [ "$(($(wc -l < "$csv") - 1))" -ge "$episodes" ]; then return; fi  # done: a rerun skips it
     # From the worktree, so that `python -m` imports its package before the installed one.
