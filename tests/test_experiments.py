@@ -301,7 +301,10 @@ def test_shipped_protocols() -> None:
     assert len({(job.algo, job.task) for job in cpu}) == 4 * 5  # every algorithm on every task
     assert [job.seed for job in cpu] == sorted(job.seed for job in cpu)  # seed by seed
     # MAMBA runs at the protocol's CPU sizes, the others at their yml settings.
-    cpu_mamba = {"batch_size": 8, "seq_len": 20, "imagination_batch_size": 64, "train_freq": [2, "episode"]}
+    cpu_mamba = {
+        "batch_size": 8, "seq_len": 20, "imagination_batch_size": 64, "train_freq": [2, "episode"], "gradient_steps": 1,
+        "world_model_gradient_steps": 1,
+    }  # fmt: skip
     assert all(job.hyperparams == (cpu_mamba if job.algo == "mamba" else {}) for job in cpu)
     # The timing pilot is the cpu protocol's seed 0 on its first two tasks, at 300 episodes.
     piloted = [job for job in cpu if job.seed == 0 and job.task in ("pistonball_5", "cooperative_pong")]

@@ -174,29 +174,6 @@ def test_reward_loss_is_half_squared_error_so_it_fits_the_mean(trained: MAMBA, m
         assert world_model_loss(world_model, posterior, data).reward.item() == pytest.approx(expected, rel=1e-5)
 
 
-def test_team_reward_fits_the_mean_of_the_heads(trained: MAMBA, monkeypatch: pytest.MonkeyPatch) -> None:
-    # A shared reward of 2 that only agent 0 can see: its head says 2n, the others' 0. Imagination reads the mean of
-    # the heads (2, right), so the team loss is 0 while each agent's loss counts every head's error.
-    world_model, n = trained.policy.world_model, trained.n_agents
-    data = trained.replay_buffer.sample(2, seq_len=3)
-    ones = th.ones_like(data.active)
-    data = data._replace(rewards=th.full_like(data.rewards, 2.0), is_first=th.zeros_like(data.is_first), active=ones)
-    posterior, _ = trained.world_model_loss(data)
-    heads = th.zeros(n)
-    heads[0] = 2.0 * n
-
-    def predict(features: th.Tensor) -> th.Tensor:
-        return heads.expand(features.shape[:-1])
-
-    monkeypatch.setattr(world_model, "predict_reward", predict)
-    expected_per_agent = (0.5 * (2.0 * n - 2.0) ** 2 + (n - 1) * 0.5 * 2.0**2) / n
-    assert world_model_loss(world_model, posterior, data).reward.item() == pytest.approx(expected_per_agent, rel=1e-5)
-    assert world_model_loss(world_model, posterior, data, team_reward=True).reward.item() == pytest.approx(0.0, abs=1e-6)
-    # An agent that has left the episode counts in neither mean: agent 0 gone, the others' mean (0) misses 2.
-    data = data._replace(active=th.cat([th.zeros_like(ones[..., :1]), ones[..., 1:]], dim=-1))
-    assert world_model_loss(world_model, posterior, data, team_reward=True).reward.item() == pytest.approx(2.0, rel=1e-5)
-
-
 def test_attention_mixes_agents(trained: MAMBA) -> None:
     world_model, n = trained.policy.world_model, trained.n_agents
     world_model.eval()

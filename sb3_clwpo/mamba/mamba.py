@@ -93,8 +93,6 @@ class MAMBA(MultiAgentOffPolicyAlgorithm):
     :param kl_scale: Weight of the KL term of the world-model loss
     :param reward_scale: Weight of the reward term of the world-model loss: the reconstruction sums over pixels, so
         at 1 it outweighs the reward error by 10-100x in the first updates
-    :param team_reward: Fit the mean of the agents' reward predictions (what imagination reads) to their mean
-        reward, not each agent's prediction to its own reward (the reference)
     :param kl_balance: KL balancing, the weight of the prior-training side (DreamerV2's 0.8)
     :param free_nats: Free nats of each KL side (0: the reference uses none)
     :param max_grad_norm: Gradient-norm clip of every step (``GRAD_CLIP``, ``GRAD_CLIP_POLICY``)
@@ -139,7 +137,6 @@ class MAMBA(MultiAgentOffPolicyAlgorithm):
         imagination_batch_size: int | None = None,
         kl_scale: float = 1.0,
         reward_scale: float = 1.0,
-        team_reward: bool = False,
         kl_balance: float = 0.8,
         free_nats: float = 0.0,
         max_grad_norm: float = 100.0,
@@ -211,7 +208,7 @@ class MAMBA(MultiAgentOffPolicyAlgorithm):
         self.clip_range, self.ent_coef, self.ent_coef_decay = float(clip_range), float(ent_coef), float(ent_coef_decay)
         self.advantage_normalization, self.imagination_batch_size = advantage_normalization, imagination_batch_size
         self.kl_scale, self.kl_balance, self.free_nats = float(kl_scale), float(kl_balance), float(free_nats)
-        self.reward_scale, self.team_reward = float(reward_scale), bool(team_reward)
+        self.reward_scale = float(reward_scale)
         self.world_model_gradient_steps = int(world_model_gradient_steps)
         self.max_grad_norm = float(max_grad_norm)
         if _init_setup_model:
@@ -273,7 +270,7 @@ class MAMBA(MultiAgentOffPolicyAlgorithm):
             posterior = world_model.observe(data.observations, self.policy.head.encode(data.actions), data.is_first)
         loss = world_model_loss(
             world_model, posterior, data, kl_scale=self.kl_scale, kl_balance=self.kl_balance,
-            free_nats=self.free_nats, reward_scale=self.reward_scale, team_reward=self.team_reward,
+            free_nats=self.free_nats, reward_scale=self.reward_scale,
         )  # fmt: skip
         return posterior, loss
 

@@ -12,9 +12,6 @@ and the flags of ``o_t``), averaged over agents:
   which for errors above 1 fits the median: on pistonball 46% of the per-step rewards lie outside [-1, 1] (from -12
   to 14, mean 0.24) and the median is the time penalty -0.1, so the Huber head predicted -0.1 everywhere, imagination
   had no reward to learn from and MAMBA's first cpu run did not learn (docs/experiments.md);
-  With ``team_reward`` the mean of the acting agents' predictions is fitted to the mean of their rewards instead:
-  imagination reads the mean of the heads (the team reward), and a piston that does not see the ball cannot predict
-  the shared reward from its own features, but the heads of those that do can carry it;
 - continuation: Bernoulli log-likelihood of ``1 - terminated_t`` from the same features and rows;
 - kl: the balanced KL of the discrete latents (``latent.balanced_categorical_kl``), every row.
 """
@@ -48,7 +45,6 @@ def world_model_loss(
     kl_balance: float = 0.8,
     free_nats: float = 0.0,
     reward_scale: float = 1.0,
-    team_reward: bool = False,
 ) -> WorldModelLoss:
     """
     The world-model loss over a window batch.
@@ -60,7 +56,6 @@ def world_model_loss(
     :param kl_balance: KL balancing, the weight of the prior-training side (0.8)
     :param free_nats: Free nats of each KL side (0: the reference uses none)
     :param reward_scale: Weight of the reward term (1 in the reference)
-    :param team_reward: Fit the agents' mean prediction to their mean reward (False: each agent's, the reference)
     """
     features = world_model.features(posterior.hidden, posterior.latent)
     target = data.observations.float() * world_model.encoder.scale
@@ -71,13 +66,8 @@ def world_model_loss(
     transition_features = world_model.reward_features(posterior.hidden[:, 1:], posterior.latent[:, :-1])
     # ... and for the agents that acted at t (not those that had left the episode).
     valid = (1.0 - data.is_first[:, 1:]).unsqueeze(-1) * data.active[:, :-1]  # (B, T - 1, n)
-    predicted_reward = world_model.predict_reward(transition_features).float()
-    if team_reward:
-        acting = valid.sum(-1)  # (B, T - 1)
-        team_error = ((predicted_reward - data.rewards[:, 1:]) * valid).sum(-1) / acting.clamp(min=1.0)
-        reward = masked_mean(0.5 * team_error.square(), (acting > 0).float())
-    else:
-        reward = masked_mean(0.5 * (predicted_reward - data.rewards[:, 1:]).square(), valid)
+    reward_error = 0.5 * (world_model.predict_reward(transition_features).float() - data.rewards[:, 1:]).square()
+    reward = masked_mean(reward_error, valid)
     continues = (1.0 - data.terminated[:, 1:]).unsqueeze(-1).expand(-1, -1, world_model.n_agents)
     continuation_error = F.binary_cross_entropy_with_logits(
         world_model.continuation_logits(transition_features), continues, reduction="none"

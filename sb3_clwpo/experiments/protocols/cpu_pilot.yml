@@ -14,3 +14,5 @@ groups:  # the `cpu` protocol's, MAMBA's sizes included
       seq_len: 20
       imagination_batch_size: 64
       train_freq: [2, episode]
+      gradient_steps: 1
+      world_model_gradient_steps: 1
