@@ -4,9 +4,9 @@
 # piston sees a strip of the screen, so most pistons' heads cannot see the ball whose motion the shared reward
 # measures, while imagination reads the mean of the heads. Pistonball_5 seed 1, 300 episodes, screen 3's sizes with
 # its best arm's 5-step horizon (3_horizon_5: 69.51) as the baseline, against: the heads' mean fitted to the team's
-# reward (`team_reward=True`), and two stacked frames (the ball's velocity in the observation, as MASAC's and
-# CLWPO's). Run from the repository root (SEED=n for another seed, ARMS="..." for some arms only); one training at a
-# time.
+# reward (`team_reward=True`, removed after this screen: it ran at commit 4c70660), and two stacked frames (the
+# ball's velocity in the observation, as MASAC's and CLWPO's). Run from the repository root (SEED=n for another seed,
+# ARMS="..." for some arms only); one training at a time.
 set -euo pipefail
 sizes=(batch_size:32 seq_len:20 imagination_batch_size:64 "train_freq:[2, episode]" gradient_steps:1
     world_model_gradient_steps:1 horizon:5)
