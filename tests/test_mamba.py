@@ -271,7 +271,8 @@ def test_world_model_takes_its_steps_for_each_actor_update() -> None:
     # Each update: 3 world-model steps, then ppo_epochs passes over the imagined steps (one actor and one critic step
     # per minibatch of ppo_batch_size); 4 starts of 6 steps, 3 imagined steps each: 72 steps, 3 minibatches of 32.
     assert world_model == 2 * 3
-    assert actor == critic == 2 * model.ppo_epochs * math.ceil(model.batch_size * model.seq_len * model.horizon / 32)
+    minibatches = math.ceil(model.batch_size * model.seq_len * model.horizon / model.ppo_batch_size)
+    assert actor == critic == 2 * model.ppo_epochs * minibatches
 
 
 def test_learn_logs_every_loss_term_with_callbacks_and_progress_bar(tmp_path) -> None:

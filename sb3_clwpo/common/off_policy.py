@@ -237,7 +237,7 @@ class MultiAgentOffPolicyAlgorithm(MultiAgentAlgorithmMixin, OffPolicyAlgorithm)
         logs: dict[str, list[float]] = {}
         gradient_steps = self._boosted(gradient_steps)
         for _ in range(gradient_steps):
-            data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env, seq_len=self.seq_len)
+            data = self._sample_windows(batch_size)
             for key, value in self._update(data).items():
                 logs.setdefault(key, []).append(value)
             self._n_updates += 1
@@ -245,6 +245,10 @@ class MultiAgentOffPolicyAlgorithm(MultiAgentAlgorithmMixin, OffPolicyAlgorithm)
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
         for key, values in logs.items():
             self.logger.record(key, float(np.mean(values)))
+
+    def _sample_windows(self, batch_size: int) -> MultiAgentSequenceSamples:
+        """``batch_size`` windows of ``seq_len`` rows from the replay buffer."""
+        return self.replay_buffer.sample(batch_size, env=self._vec_normalize_env, seq_len=self.seq_len)
 
     def _boosted(self, gradient_steps: int) -> int:
         """``gradient_steps`` times ``update_boost``'s factor at this step, the fractions carried over to later calls."""

@@ -311,12 +311,10 @@ class MAMBA(MultiAgentOffPolicyAlgorithm):
 
     def _update(self, data: MultiAgentSequenceSamples) -> dict[str, float]:
         policy = self.policy
-        # 1-2. World model: its extra steps on fresh windows first, then one on those imagination starts from, so
-        # the world model takes world_model_gradient_steps steps for each actor step (the reference's 15 to one).
+        # 1-2. World model: its extra steps on fresh windows (as many as ``data`` holds) first, then one on those
+        # imagination starts from: world_model_gradient_steps steps for each actor step (the reference's 15 to one).
         for _ in range(self.world_model_gradient_steps - 1):
-            self.world_model_step(
-                self.replay_buffer.sample(self.batch_size, env=self._vec_normalize_env, seq_len=self.seq_len)
-            )
+            self.world_model_step(self._sample_windows(data.observations.shape[0]))
         posterior, model_loss = self.world_model_step(data)
         logs = {f"world_model/{field}": float(value.detach()) for field, value in model_loss._asdict().items()}
 

@@ -12,7 +12,8 @@
 # (the paper's methods never do), so its runs stop at 100 episodes, the same for every algorithm: about 45 minutes
 # for CLWPO at its 110 agent-steps/s. MAMBA's groups run below the reference's sizes, which take about 35 hours per
 # 1000 pistonball_5 episodes here (the `paper` protocol keeps them): 8 windows of 20 steps, imagination from 64 of
-# their 160 states, one update (one world-model step) per two finished team episodes (docs/experiments.md, "MAMBA's CPU sizes").
+# their 160 states, one update (one world-model step) per two finished team episodes (docs/experiments.md,
+# "MAMBA's CPU sizes").
 episodes: 1000
 seeds: [0, 1, 2]
 groups:
